@@ -1,0 +1,101 @@
+//! The contract between a solver core and its process shell (DESIGN.md, "The handshake").
+//!
+//! The transport drives any [`CoupledSolver`]: it receives the peer's fields, calls
+//! [`advance`](CoupledSolver::advance), lets the solver [`publish`](CoupledSolver::publish)
+//! into a loaned sample and sends it. A solver therefore never sees IPC, and any solver that
+//! implements this trait (in-process, or another executable speaking the wire schema) can be
+//! swapped in.
+
+use crate::{CouplingGrid, FieldMask, FieldsMut, FieldsRef};
+use std::fmt;
+
+/// Which side of the coupling a process plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Role {
+    Fluid = 0,
+    Particle = 1,
+}
+
+impl Role {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Role::Fluid => "fluid",
+            Role::Particle => "particle",
+        }
+    }
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Role::Fluid),
+            1 => Some(Role::Particle),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Number of diagnostic slots carried by a status message.
+pub const N_DIAGNOSTICS: usize = 8;
+
+/// Per-step diagnostics: named values, at most [`N_DIAGNOSTICS`]. Names are fixed per solver
+/// (see [`CoupledSolver::diagnostic_names`]), so only the values travel.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Diagnostics(pub [f64; N_DIAGNOSTICS]);
+
+/// A failure at run time: names the step, the field or quantity, and the index.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("step {step}: {quantity}[{index}] = {value}: {message}")]
+pub struct SolverError {
+    pub step: u64,
+    /// The field or quantity (`u`, `phi`, `overlap`, `z`, …).
+    pub quantity: String,
+    /// Node or particle index (`u64::MAX` when none applies).
+    pub index: u64,
+    pub value: f64,
+    pub message: String,
+}
+
+impl SolverError {
+    pub fn new(step: u64, quantity: impl Into<String>, index: u64, value: f64, message: impl Into<String>) -> Self {
+        Self { step, quantity: quantity.into(), index, value, message: message.into() }
+    }
+}
+
+/// A solver core as a coupled process sees it.
+pub trait CoupledSolver {
+    fn role(&self) -> Role;
+
+    /// Fields read from the peer every step (empty for one-way coupling on the fluid side).
+    fn inputs(&self) -> FieldMask;
+
+    /// Fields published every step (only what the peer's models need).
+    fn outputs(&self) -> FieldMask;
+
+    /// Names of the diagnostic slots, in order.
+    fn diagnostic_names(&self) -> &'static [&'static str];
+
+    /// The coupling grid. The fluid side owns it; the particle side receives it through
+    /// [`set_grid`](Self::set_grid) before step 0.
+    fn grid(&self) -> Option<&CouplingGrid>;
+
+    /// Accept the fluid's grid (particle side). The fluid side returns an error if the grid
+    /// differs from its own.
+    fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError>;
+
+    /// Advance the state from `t` to `t + dt` (one coupling step, sub-steps included), given
+    /// the peer's fields.
+    fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError>;
+
+    /// Write the current outputs (mask [`outputs`](Self::outputs)) into `out`.
+    fn publish(&mut self, out: FieldsMut<'_>) -> Result<(), SolverError>;
+
+    /// Serialise the full state, such that `restore` + continue ≡ uninterrupted run.
+    fn checkpoint(&self) -> Vec<u8>;
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError>;
+}
