@@ -12,8 +12,16 @@ pub struct ParamError {
 }
 
 impl ParamError {
-    pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
-        Self { key: key.into(), value: value.to_string(), allowed: allowed.into() }
+    pub fn new(
+        key: impl Into<String>,
+        value: impl fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Self {
+            key: key.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
     }
 
     /// Prefix the key with a section name: `collision.e_n` → `particles.collision.e_n`.
@@ -25,7 +33,11 @@ impl ParamError {
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "invalid `{}` = {}: allowed {}", self.key, self.value, self.allowed)
+        write!(
+            f,
+            "invalid `{}` = {}: allowed {}",
+            self.key, self.value, self.allowed
+        )
     }
 }
 
@@ -35,12 +47,20 @@ pub mod check {
 
     /// `v > 0` and finite.
     pub fn positive(key: &str, v: f64) -> Result<f64, ParamError> {
-        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(ParamError::new(key, v, "a finite value > 0")) }
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(ParamError::new(key, v, "a finite value > 0"))
+        }
     }
 
     /// `v >= 0` and finite.
     pub fn non_negative(key: &str, v: f64) -> Result<f64, ParamError> {
-        if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(ParamError::new(key, v, "a finite value >= 0")) }
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(ParamError::new(key, v, "a finite value >= 0"))
+        }
     }
 
     /// `lo <= v <= hi`.
@@ -63,7 +83,15 @@ pub mod check {
 
     /// An integer in `lo..=hi`.
     pub fn int_in(key: &str, v: i64, lo: i64, hi: i64) -> Result<i64, ParamError> {
-        if (lo..=hi).contains(&v) { Ok(v) } else { Err(ParamError::new(key, v, format!("an integer in {lo}..={hi}"))) }
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(ParamError::new(
+                key,
+                v,
+                format!("an integer in {lo}..={hi}"),
+            ))
+        }
     }
 }
 
@@ -73,10 +101,18 @@ mod tests {
 
     #[test]
     fn message_names_key_value_and_range() {
-        let e = check::in_left_open("e_n", 1.5, 0.0, 1.0).unwrap_err().within("particles.collision");
-        assert_eq!(e.to_string(), "invalid `particles.collision.e_n` = 1.5: allowed (0, 1]");
+        let e = check::in_left_open("e_n", 1.5, 0.0, 1.0)
+            .unwrap_err()
+            .within("particles.collision");
+        assert_eq!(
+            e.to_string(),
+            "invalid `particles.collision.e_n` = 1.5: allowed (0, 1]"
+        );
         assert!(check::positive("d_p", f64::NAN).is_err());
         assert!(check::positive("d_p", 0.0).is_err());
-        assert_eq!(check::int_in("n", 17, 2, 16).unwrap_err().allowed, "an integer in 2..=16");
+        assert_eq!(
+            check::int_in("n", 17, 2, 16).unwrap_err().allowed,
+            "an integer in 2..=16"
+        );
     }
 }

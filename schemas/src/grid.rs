@@ -34,13 +34,25 @@ impl CouplingGrid {
     ) -> Result<Self, ParamError> {
         fn increasing(key: &str, c: &[f64], w: &[f64], min_len: usize) -> Result<(), ParamError> {
             if c.len() < min_len || w.len() != c.len() {
-                return Err(ParamError::new(key, c.len(), format!(">= {min_len} nodes with one weight each")));
+                return Err(ParamError::new(
+                    key,
+                    c.len(),
+                    format!(">= {min_len} nodes with one weight each"),
+                ));
             }
             if let Some(i) = (1..c.len()).find(|&i| !(c[i] > c[i - 1]) || !c[i].is_finite()) {
-                return Err(ParamError::new(format!("{key}[{i}]"), c[i], "finite and strictly increasing"));
+                return Err(ParamError::new(
+                    format!("{key}[{i}]"),
+                    c[i],
+                    "finite and strictly increasing",
+                ));
             }
             if let Some(i) = w.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
-                return Err(ParamError::new(format!("w{key}[{i}]"), w[i], "a finite weight > 0"));
+                return Err(ParamError::new(
+                    format!("w{key}[{i}]"),
+                    w[i],
+                    "a finite weight > 0",
+                ));
             }
             Ok(())
         }
@@ -48,12 +60,29 @@ impl CouplingGrid {
         increasing("y", &y, &wy, 2)?;
         increasing("z", &z, &wz, 2)?;
         if !(lx > x[x.len() - 1] - x[0]) {
-            return Err(ParamError::new("lx", lx, format!("> x extent {}", x[x.len() - 1] - x[0])));
+            return Err(ParamError::new(
+                "lx",
+                lx,
+                format!("> x extent {}", x[x.len() - 1] - x[0]),
+            ));
         }
         if !(ly > y[y.len() - 1] - y[0]) {
-            return Err(ParamError::new("ly", ly, format!("> y extent {}", y[y.len() - 1] - y[0])));
+            return Err(ParamError::new(
+                "ly",
+                ly,
+                format!("> y extent {}", y[y.len() - 1] - y[0]),
+            ));
         }
-        Ok(Self { x, y, z, wx, wy, wz, lx, ly })
+        Ok(Self {
+            x,
+            y,
+            z,
+            wx,
+            wy,
+            wz,
+            lx,
+            ly,
+        })
     }
 
     /// A uniform grid with trapezoidal weights (periodic in x, y): for tests and for the
@@ -102,7 +131,13 @@ impl CouplingGrid {
 
     /// Flattened form for the wire: `[nx, ny, nz, lx, ly, x.., y.., z.., wx.., wy.., wz..]`.
     pub fn to_wire(&self) -> Vec<f64> {
-        let mut v = vec![self.nx() as f64, self.ny() as f64, self.nz() as f64, self.lx, self.ly];
+        let mut v = vec![
+            self.nx() as f64,
+            self.ny() as f64,
+            self.nz() as f64,
+            self.lx,
+            self.ly,
+        ];
         for a in [&self.x, &self.y, &self.z, &self.wx, &self.wy, &self.wz] {
             v.extend_from_slice(a);
         }
@@ -117,7 +152,11 @@ impl CouplingGrid {
         let (nx, ny, nz) = (v[0] as usize, v[1] as usize, v[2] as usize);
         let need = 5 + 2 * (nx + ny + nz);
         if v.len() != need {
-            return Err(ParamError::new("fluid/grid.len", v.len(), format!("exactly {need}")));
+            return Err(ParamError::new(
+                "fluid/grid.len",
+                v.len(),
+                format!("exactly {need}"),
+            ));
         }
         let mut at = 5;
         let mut take = |n: usize| {
@@ -156,6 +195,9 @@ mod tests {
         assert_eq!(CouplingGrid::from_wire(&g.to_wire()).unwrap(), g);
         let mut w = g.to_wire();
         w.pop();
-        assert_eq!(CouplingGrid::from_wire(&w).unwrap_err().key, "fluid/grid.len");
+        assert_eq!(
+            CouplingGrid::from_wire(&w).unwrap_err().key,
+            "fluid/grid.len"
+        );
     }
 }

@@ -61,8 +61,20 @@ pub struct SolverError {
 }
 
 impl SolverError {
-    pub fn new(step: u64, quantity: impl Into<String>, index: u64, value: f64, message: impl Into<String>) -> Self {
-        Self { step, quantity: quantity.into(), index, value, message: message.into() }
+    pub fn new(
+        step: u64,
+        quantity: impl Into<String>,
+        index: u64,
+        value: f64,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            step,
+            quantity: quantity.into(),
+            index,
+            value,
+            message: message.into(),
+        }
     }
 }
 
@@ -89,7 +101,13 @@ pub trait CoupledSolver {
 
     /// Advance the state from `t` to `t + dt` (one coupling step, sub-steps included), given
     /// the peer's fields.
-    fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError>;
+    fn advance(
+        &mut self,
+        step: u64,
+        t: f64,
+        dt: f64,
+        input: FieldsRef<'_>,
+    ) -> Result<Diagnostics, SolverError>;
 
     /// Write the current outputs (mask [`outputs`](Self::outputs)) into `out`.
     fn publish(&mut self, out: FieldsMut<'_>) -> Result<(), SolverError>;

@@ -7,7 +7,11 @@ use iceoryx2::prelude::ZeroCopySend;
 /// User header of every field-carrying sample (`fluid/grid`, `fluid/fields`,
 /// `particle/feedback`, `particle/state`, `bed/stats`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("bedload::FieldHeader"))]
+#[cfg_attr(
+    feature = "ipc",
+    derive(ZeroCopySend),
+    type_name("bedload::FieldHeader")
+)]
 #[repr(C)]
 pub struct FieldHeader {
     pub step: u64,
@@ -33,7 +37,14 @@ pub enum Command {
 
 impl Command {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Command::Init, Command::Advance, Command::Checkpoint, Command::Stop].into_iter().find(|c| *c as u32 == v)
+        [
+            Command::Init,
+            Command::Advance,
+            Command::Checkpoint,
+            Command::Stop,
+        ]
+        .into_iter()
+        .find(|c| *c as u32 == v)
     }
 }
 
@@ -44,7 +55,11 @@ pub struct Control {
     pub command: u32,
     /// DEM sub-steps per coupling step.
     pub substeps: u32,
+    /// The step being taken: from `time` to `time + dt` (Advance), or the current step.
     pub step: u64,
+    /// The step number that the peer's input sample must carry for this advance (sequential:
+    /// the particle side reads fields(n) and the fluid side feedback(n+1); parallel: both n).
+    pub input_step: u64,
     pub time: f64,
     pub dt: f64,
 }
@@ -61,7 +76,14 @@ pub enum StatusKind {
 
 impl StatusKind {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [StatusKind::Ready, StatusKind::Done, StatusKind::Error, StatusKind::Stopped].into_iter().find(|c| *c as u32 == v)
+        [
+            StatusKind::Ready,
+            StatusKind::Done,
+            StatusKind::Error,
+            StatusKind::Stopped,
+        ]
+        .into_iter()
+        .find(|c| *c as u32 == v)
     }
 }
 
