@@ -53,8 +53,11 @@ impl Command {
 #[repr(C)]
 pub struct Control {
     pub command: u32,
+    /// Which solvers the command is for: bit `1 << role` (`Role::Fluid` = 0, `Role::Particle` = 1).
+    pub targets: u32,
     /// DEM sub-steps per coupling step.
     pub substeps: u32,
+    pub _pad: u32,
     /// The step being taken: from `time` to `time + dt` (Advance), or the current step.
     pub step: u64,
     /// The step number that the peer's input sample must carry for this advance (sequential:

@@ -176,10 +176,18 @@ impl Shell<'_> {
         on_checkpoint: &mut dyn FnMut(u64, Vec<u8>) -> std::io::Result<()>,
     ) -> Result<(), TransportError> {
         loop {
+            let me = 1u32 << (self.role as u32);
             let ctl = self.waiter.until(
                 "a control command",
                 self.opts.timeout,
-                || self.control.receive(),
+                || {
+                    while let Some(c) = self.control.receive()? {
+                        if c.targets & me != 0 {
+                            return Ok(Some(c));
+                        }
+                    }
+                    Ok(None)
+                },
                 || self.check_alive(),
             )?;
             let command = Command::from_u32(ctl.command).ok_or_else(|| {

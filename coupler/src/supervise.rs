@@ -1,0 +1,139 @@
+//! The solver processes: spawned, watched, stopped (DESIGN.md, "The handshake": "a peer that
+//! died or hangs ends the run with a clear message naming it").
+
+use schemas::solver::Role;
+use std::os::unix::process::ExitStatusExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SuperviseError {
+    #[error("cannot start the {role} solver `{exe}`: {source}")]
+    Spawn {
+        role: Role,
+        exe: String,
+        source: std::io::Error,
+    },
+    #[error("the {role} solver (`{exe}`, pid {pid}) {how}")]
+    Exited {
+        role: Role,
+        exe: String,
+        pid: u32,
+        how: String,
+    },
+}
+
+/// One solver process.
+#[derive(Debug)]
+struct Solver {
+    role: Role,
+    exe: String,
+    child: Child,
+}
+
+/// Owns the solver processes; kills whatever is left when dropped.
+#[derive(Debug, Default)]
+pub struct Supervisor {
+    solvers: Vec<Solver>,
+}
+
+/// How a process ended, in words.
+fn describe(status: std::process::ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(9)) => "was killed (SIGKILL)".to_string(),
+        (None, Some(s)) => format!("was killed by signal {s}"),
+        _ => "ended".to_string(),
+    }
+}
+
+impl Supervisor {
+    pub fn spawn(
+        &mut self,
+        role: Role,
+        exe: &PathBuf,
+        args: &[String],
+    ) -> Result<u32, SuperviseError> {
+        let child = Command::new(exe)
+            .args(args)
+            .stdin(Stdio::null())
+            .spawn()
+            .map_err(|source| SuperviseError::Spawn {
+                role,
+                exe: exe.display().to_string(),
+                source,
+            })?;
+        let pid = child.id();
+        self.solvers.push(Solver {
+            role,
+            exe: exe.display().to_string(),
+            child,
+        });
+        Ok(pid)
+    }
+
+    pub fn pid(&self, role: Role) -> Option<u32> {
+        self.solvers
+            .iter()
+            .find(|s| s.role == role)
+            .map(|s| s.child.id())
+    }
+
+    /// An error if any solver has ended (at this point, any end is premature).
+    pub fn check(&mut self) -> Result<(), SuperviseError> {
+        for s in &mut self.solvers {
+            if let Ok(Some(status)) = s.child.try_wait() {
+                return Err(SuperviseError::Exited {
+                    role: s.role,
+                    exe: s.exe.clone(),
+                    pid: s.child.id(),
+                    how: describe(status),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits up to `grace` for every solver to exit by itself, then kills the rest.
+    /// Returns the solvers that had to be killed or exited with a failure.
+    pub fn shutdown(&mut self, grace: Duration) -> Vec<String> {
+        let deadline = Instant::now() + grace;
+        let mut problems = Vec::new();
+        for s in &mut self.solvers {
+            loop {
+                match s.child.try_wait() {
+                    Ok(Some(status)) => {
+                        if !status.success() {
+                            problems.push(format!("{} solver {}", s.role, describe(status)));
+                        }
+                        break;
+                    }
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(10))
+                    }
+                    _ => {
+                        let _ = s.child.kill();
+                        let _ = s.child.wait();
+                        problems.push(format!(
+                            "{} solver did not exit within {grace:?}; killed",
+                            s.role
+                        ));
+                        break;
+                    }
+                }
+            }
+        }
+        self.solvers.clear();
+        problems
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        for s in &mut self.solvers {
+            let _ = s.child.kill();
+            let _ = s.child.wait();
+        }
+    }
+}
