@@ -1,0 +1,243 @@
+//! Deposition onto the coupling grid with the anisotropic Gaussian of eq. 1,
+//! σ_i = δ_i/(2√(2 ln 2)), cut off at r_c (eq. 3), periodic in x and y, mirrored at the
+//! bottom and top walls (image particles at 2 z_wall − z_p).
+//!
+//! The kernel is separable, so each particle's discrete weights are normalised per axis:
+//! Σ_i g_x,i w_x,i = 1 and likewise for y and z, which makes Σ_nodes G w = 1 to round-off
+//! (PHYSICS.md, "Normalise each particle's discrete weights"). Hence ∫φ = N_p V_p (eq. 4),
+//! Σ f_pf w = −Σ F (eq. 44) and the z-integral of eq. 45 is exactly 1.
+//!
+//! Deposition is a gather over z-planes: each plane sums the particles that touch it in
+//! particle order, so the result does not depend on the thread count.
+
+use rayon::prelude::*;
+use schemas::CouplingGrid;
+
+/// The Gaussian of eq. 1 with its cut-off (eq. 3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kernel {
+    pub sigma: [f64; 3],
+    pub rc: [f64; 3],
+}
+
+impl Kernel {
+    /// From the full widths at half maximum δ_i and the cut-off ratio ε.
+    pub fn new(widths: [f64; 3], epsilon: f64) -> Self {
+        let s = 2.0 * (2.0 * std::f64::consts::LN_2).sqrt();
+        let r = (-epsilon.ln() / std::f64::consts::LN_2).sqrt();
+        Self {
+            sigma: widths.map(|w| w / s),
+            rc: widths.map(|w| 0.5 * w * r),
+        }
+    }
+}
+
+/// Normalised 1-D weights of one particle on one axis: `Σ g[n] w[idx[n]] = 1`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AxisWeights {
+    pub idx: Vec<u32>,
+    pub g: Vec<f64>,
+}
+
+impl AxisWeights {
+    fn normalise(mut self, w: &[f64]) -> Self {
+        let s: f64 = self
+            .idx
+            .iter()
+            .zip(&self.g)
+            .map(|(i, g)| g * w[*i as usize])
+            .sum();
+        for g in &mut self.g {
+            *g /= s;
+        }
+        self
+    }
+    /// Weight of node `i` (0 when untouched).
+    pub fn at(&self, i: usize) -> f64 {
+        self.idx
+            .iter()
+            .position(|v| *v as usize == i)
+            .map_or(0.0, |n| self.g[n])
+    }
+}
+
+/// Weights of the nodes within `rc` of `x` on a periodic axis (all images).
+fn periodic_axis(c: &[f64], w: &[f64], l: f64, x: f64, sigma: f64, rc: f64) -> AxisWeights {
+    let c0 = c[0];
+    let xi = (x - c0).rem_euclid(l);
+    let mut acc: Vec<(u32, f64)> = Vec::new();
+    let m_max = (rc / l).ceil() as i64 + 1;
+    for m in -m_max..=m_max {
+        // nodes with |c_i − c0 + m l − ξ| ≤ rc
+        let (lo, hi) = (xi - rc - m as f64 * l, xi + rc - m as f64 * l);
+        let a = c.partition_point(|v| v - c0 < lo);
+        let b = c.partition_point(|v| v - c0 <= hi);
+        for i in a..b {
+            let d = c[i] - c0 + m as f64 * l - xi;
+            acc.push((i as u32, (-0.5 * d * d / (sigma * sigma)).exp()));
+        }
+    }
+    acc.sort_by_key(|e| e.0);
+    let mut out = AxisWeights::default();
+    for (i, g) in acc {
+        if out.idx.last() == Some(&i) {
+            *out.g.last_mut().unwrap() += g;
+        } else {
+            out.idx.push(i);
+            out.g.push(g);
+        }
+    }
+    out.normalise(w)
+}
+
+/// Weights on the wall-bounded axis with the two mirror images.
+fn wall_axis(c: &[f64], w: &[f64], z: f64, sigma: f64, rc: f64) -> AxisWeights {
+    let (z0, z1) = (c[0], c[c.len() - 1]);
+    let a = c.partition_point(|v| *v < z - rc);
+    let b = c.partition_point(|v| *v <= z + rc);
+    let mut out = AxisWeights::default();
+    for i in a..b {
+        let mut g = 0.0;
+        for s in [z, 2.0 * z0 - z, 2.0 * z1 - z] {
+            let d = c[i] - s;
+            if d.abs() <= rc {
+                g += (-0.5 * d * d / (sigma * sigma)).exp();
+            }
+        }
+        out.idx.push(i as u32);
+        out.g.push(g);
+    }
+    out.normalise(w)
+}
+
+/// The three normalised axis weights of one particle.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Stencil {
+    pub x: AxisWeights,
+    pub y: AxisWeights,
+    pub z: AxisWeights,
+}
+
+/// Deposition on one grid with one kernel.
+#[derive(Debug, Clone)]
+pub struct Depositor {
+    pub kernel: Kernel,
+    /// Effective cut-off per axis: at least the largest node spacing, so that a narrow
+    /// kernel still touches the nodes around the particle.
+    rc: [f64; 3],
+}
+
+fn max_spacing(c: &[f64], l: Option<f64>) -> f64 {
+    let mut h = c.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    if let Some(l) = l {
+        h = h.max(c[0] + l - c[c.len() - 1]);
+    }
+    h
+}
+
+impl Depositor {
+    pub fn new(g: &CouplingGrid, kernel: Kernel) -> Self {
+        let h = [
+            max_spacing(&g.x, Some(g.lx)),
+            max_spacing(&g.y, Some(g.ly)),
+            max_spacing(&g.z, None),
+        ];
+        Self {
+            kernel,
+            rc: [0, 1, 2].map(|a| kernel.rc[a].max(h[a])),
+        }
+    }
+
+    pub fn stencil(&self, g: &CouplingGrid, p: [f64; 3]) -> Stencil {
+        let (s, r) = (self.kernel.sigma, self.rc);
+        Stencil {
+            x: periodic_axis(&g.x, &g.wx, g.lx, p[0], s[0], r[0]),
+            y: periodic_axis(&g.y, &g.wy, g.ly, p[1], s[1], r[1]),
+            z: wall_axis(&g.z, &g.wz, p[2].clamp(g.z[0], g.z[g.nz() - 1]), s[2], r[2]),
+        }
+    }
+
+    /// Deposits `ncomp` values per particle (`vals[p·ncomp + c]`) onto the 3-D nodes:
+    /// `out[c·n_nodes + node] = Σ_p G_p(node) vals[p, c]`, G normalised as above.
+    pub fn deposit(
+        &self,
+        g: &CouplingGrid,
+        st: &[Stencil],
+        vals: &[f64],
+        ncomp: usize,
+        out: &mut [f64],
+    ) {
+        let (nx, ny, nz) = (g.nx(), g.ny(), g.nz());
+        let (plane, n) = (nx * ny, g.n_nodes());
+        assert_eq!(out.len(), ncomp * n, "output sized for {ncomp} components");
+        // particles per z-plane, with their z weight there
+        let mut count = vec![0usize; nz + 1];
+        for s in st {
+            for k in &s.z.idx {
+                count[*k as usize + 1] += 1;
+            }
+        }
+        for k in 0..nz {
+            count[k + 1] += count[k];
+        }
+        let mut fill = count.clone();
+        let mut entries = vec![(0u32, 0.0f64); count[nz]];
+        for (p, s) in st.iter().enumerate() {
+            for (k, gz) in s.z.idx.iter().zip(&s.z.g) {
+                entries[fill[*k as usize]] = (p as u32, *gz);
+                fill[*k as usize] += 1;
+            }
+        }
+        let planes: Vec<Vec<f64>> = (0..nz)
+            .into_par_iter()
+            .map(|k| {
+                let mut buf = vec![0.0; ncomp * plane];
+                for &(p, gz) in &entries[count[k]..count[k + 1]] {
+                    let s = &st[p as usize];
+                    let v = &vals[p as usize * ncomp..(p as usize + 1) * ncomp];
+                    for (j, gy) in s.y.idx.iter().zip(&s.y.g) {
+                        let gyz = gy * gz;
+                        let row = nx * *j as usize;
+                        for (i, gx) in s.x.idx.iter().zip(&s.x.g) {
+                            let wgt = gx * gyz;
+                            for (c, vc) in v.iter().enumerate() {
+                                buf[c * plane + row + *i as usize] += wgt * vc;
+                            }
+                        }
+                    }
+                }
+                buf
+            })
+            .collect();
+        for (k, buf) in planes.iter().enumerate() {
+            for c in 0..ncomp {
+                out[c * n + k * plane..c * n + (k + 1) * plane]
+                    .copy_from_slice(&buf[c * plane..(c + 1) * plane]);
+            }
+        }
+    }
+
+    /// 2-D deposition on the x–y nodes, the z-integral of the 3-D one (eq. 45):
+    /// `out[c·nx·ny + i + nx j] = Σ_p g_x g_y vals[p, c]`.
+    pub fn deposit_xy(
+        &self,
+        g: &CouplingGrid,
+        st: &[Stencil],
+        vals: &[f64],
+        ncomp: usize,
+    ) -> Vec<f64> {
+        let (nx, plane) = (g.nx(), g.nx() * g.ny());
+        let mut out = vec![0.0; ncomp * plane];
+        for (p, s) in st.iter().enumerate() {
+            let v = &vals[p * ncomp..(p + 1) * ncomp];
+            for (j, gy) in s.y.idx.iter().zip(&s.y.g) {
+                for (i, gx) in s.x.idx.iter().zip(&s.x.g) {
+                    for (c, vc) in v.iter().enumerate() {
+                        out[c * plane + *i as usize + nx * *j as usize] += gx * gy * vc;
+                    }
+                }
+            }
+        }
+        out
+    }
+}

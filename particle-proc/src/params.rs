@@ -1,0 +1,708 @@
+//! The `[particles]` section of a scene: serde input structs with documented defaults, one
+//! validation pass into [`Config`], and the derived numbers of PHYSICS.md ("Parameters and
+//! derived numbers") that `coupler explain` prints.
+//!
+//! Every error is a [`ParamError`] naming the key path (`collision.e_n`), the value and the
+//! allowed range; the caller prefixes the section with [`ParamError::within`].
+
+use schemas::ParamError;
+use schemas::error::check;
+use serde::Deserialize;
+use std::f64::consts::PI;
+
+/// Physical inputs (PHYSICS.md, "Parameters"). Defaults: case EL3 of Table 2.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsParams {
+    /// Shear Reynolds number Re_τ (default 180).
+    pub re_tau: f64,
+    /// Particle diameter d_p in units of H_f (default 0.025).
+    pub d_p: f64,
+    /// Density ratio β = ρ_p/ρ_f (default 1.57, R = 0.57).
+    pub beta: f64,
+    /// Shields number Θ (default 0.0914, EL3).
+    pub shields: f64,
+    /// Imposed mean pressure gradient G (eq. 8 note; default (1, 0, 0)).
+    pub g: [f64; 3],
+}
+
+impl Default for PhysicsParams {
+    fn default() -> Self {
+        Self {
+            re_tau: 180.0,
+            d_p: 0.025,
+            beta: 1.57,
+            shields: 0.0914,
+            g: [1.0, 0.0, 0.0],
+        }
+    }
+}
+
+/// Collision parameters (eqs. 30–41). Defaults: the paper's k_c = 507, e_n = 0.3,
+/// μ_c = 0.4, ϑ_r = 0.06.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CollisionParams {
+    /// Spring stiffness k_c (eq. 31).
+    pub k_c: f64,
+    /// Normal restitution e_n in (0, 1] (eq. 32), particle–particle.
+    pub e_n: f64,
+    /// Normal restitution against the walls (default: `e_n`).
+    pub e_n_wall: Option<f64>,
+    /// Friction coefficient μ_c (eq. 35).
+    pub mu_c: f64,
+    /// Rolling friction coefficient ϑ_r (eq. 41).
+    pub rolling: f64,
+    /// Largest admitted overlap as a fraction of d_p; beyond it a step stops (default 0.2).
+    pub max_overlap: f64,
+    /// Neighbour-list skin as a fraction of d_p (default 0.3).
+    pub skin: f64,
+}
+
+impl Default for CollisionParams {
+    fn default() -> Self {
+        Self {
+            k_c: 507.0,
+            e_n: 0.3,
+            e_n_wall: None,
+            mu_c: 0.4,
+            rolling: 0.06,
+            max_overlap: 0.2,
+            skin: 0.3,
+        }
+    }
+}
+
+/// Which forces and torques are on. A preset (Table 4) fills every switch; any switch given
+/// explicitly overrides it.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelParams {
+    /// "EL3", "EL3a" … "EL3f" (Table 4), or "dry" (collisions and body force only).
+    pub preset: String,
+    /// Drag law: "d1" (eq. 9), "d2" (eq. 12), "schiller_naumann", "stokes", "none".
+    pub drag: Option<String>,
+    pub undisturbed: Option<bool>,
+    pub lift: Option<bool>,
+    pub added_mass: Option<bool>,
+    pub body: Option<bool>,
+    /// Tangential collision force (eq. 35).
+    pub tangential: Option<bool>,
+    /// Solve eq. 7 (angular velocity); without it no torque is computed.
+    pub rotation: Option<bool>,
+    /// Hydrodynamic torque T_h (eq. 36).
+    pub hydro_torque: Option<bool>,
+    /// Rolling torque T_r (eq. 41).
+    pub rolling: Option<bool>,
+    /// "two_way" (default), "one_way" or "dry" (no fluid at all).
+    pub coupling: String,
+}
+
+impl Default for ModelParams {
+    fn default() -> Self {
+        Self {
+            preset: "EL3".into(),
+            drag: None,
+            undisturbed: None,
+            lift: None,
+            added_mass: None,
+            body: None,
+            tangential: None,
+            rotation: None,
+            hydro_torque: None,
+            rolling: None,
+            coupling: "two_way".into(),
+        }
+    }
+}
+
+/// Deposition kernel (eqs. 1–3). Widths are full widths at half maximum in units of d_p.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepositionParams {
+    /// δ_x, δ_y, δ_z in d_p (paper: 9, 3, 1.2).
+    pub widths: [f64; 3],
+    /// Cut-off ratio ε of eq. 3 (G(r_c) = ε G(0)); default 1e-3.
+    pub epsilon: f64,
+}
+
+impl Default for DepositionParams {
+    fn default() -> Self {
+        Self {
+            widths: [9.0, 3.0, 1.2],
+            epsilon: 1e-3,
+        }
+    }
+}
+
+/// DEM time stepping.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeParams {
+    /// DEM step Δt_p; default: the largest step allowed by `min_steps_per_contact`.
+    pub dt: Option<f64>,
+    /// DEM sub-steps per coupling step; 0 = as many as the Δt limit needs (default).
+    pub substeps: u32,
+    /// Required t_c/Δt_p (PHYSICS.md: ≥ 10).
+    pub min_steps_per_contact: f64,
+}
+
+impl Default for TimeParams {
+    fn default() -> Self {
+        Self {
+            dt: None,
+            substeps: 0,
+            min_steps_per_contact: 10.0,
+        }
+    }
+}
+
+/// Domain and bed generation (paper section 2: hexagonal fixed layer + sedimentation).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BedParams {
+    pub seed: u64,
+    /// Periodic lengths and height of the box (default: the paper's 4π × 4π/3 × 1.31).
+    pub lx: f64,
+    pub ly: f64,
+    pub lz: f64,
+    /// Bed depth used to derive the particle count (default 0.31, Table 2).
+    pub depth: f64,
+    /// Explicit particle count (overrides `depth`).
+    pub n_particles: Option<usize>,
+    /// Diameters uniform in d_p (1 ± polydispersity); default 0 (monodisperse).
+    pub polydispersity: f64,
+}
+
+impl Default for BedParams {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            lx: 4.0 * PI,
+            ly: 4.0 * PI / 3.0,
+            lz: 1.31,
+            depth: 0.31,
+            n_particles: None,
+            polydispersity: 0.0,
+        }
+    }
+}
+
+/// The `[particles]` section.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParticleParams {
+    pub physics: PhysicsParams,
+    pub collision: CollisionParams,
+    pub model: ModelParams,
+    pub deposition: DepositionParams,
+    pub time: TimeParams,
+    pub bed: BedParams,
+    /// Rayon pool size (default 1).
+    pub threads: usize,
+}
+
+/// Drag closures (eqs. 9–15).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DragLaw {
+    /// F_d1, eqs. 9–11 (volume-fraction correction Φ).
+    D1,
+    /// F_d2, eqs. 12–15 (near-bed drag, corrected eq. 15).
+    D2,
+    /// Isolated sphere, C_D = 24/Re (1 + 0.15 Re^0.687) (matches the settling reference table).
+    SchillerNaumann,
+    /// Stokes drag, Φ = 1.
+    Stokes,
+}
+
+impl DragLaw {
+    pub const NAMES: &'static str = "one of d1, d2, schiller_naumann, stokes, none";
+    fn parse(s: &str) -> Result<Option<Self>, ParamError> {
+        Ok(Some(match s {
+            "d1" => DragLaw::D1,
+            "d2" => DragLaw::D2,
+            "schiller_naumann" => DragLaw::SchillerNaumann,
+            "stokes" => DragLaw::Stokes,
+            "none" => return Ok(None),
+            _ => return Err(ParamError::new("model.drag", format!("{s:?}"), Self::NAMES)),
+        }))
+    }
+}
+
+/// Coupling mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coupling {
+    TwoWay,
+    OneWay,
+    Dry,
+}
+
+/// The switches of eqs. 6–7 after presets and overrides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Model {
+    pub undisturbed: bool,
+    pub drag: Option<DragLaw>,
+    pub lift: bool,
+    pub added_mass: bool,
+    pub body: bool,
+    pub tangential: bool,
+    pub rotation: bool,
+    pub hydro_torque: bool,
+    pub rolling: bool,
+    pub coupling: Coupling,
+}
+
+impl Model {
+    pub const PRESETS: &'static str = "one of EL3, EL3a, EL3b, EL3c, EL3d, EL3e, EL3f, dry";
+
+    /// The Table 4 cases (and "dry": collisions and body force only).
+    pub fn preset(name: &str) -> Result<Self, ParamError> {
+        let el3 = Model {
+            undisturbed: true,
+            drag: Some(DragLaw::D2),
+            lift: true,
+            added_mass: true,
+            body: true,
+            tangential: true,
+            rotation: true,
+            hydro_torque: true,
+            rolling: true,
+            coupling: Coupling::TwoWay,
+        };
+        let no_rot = Model {
+            rotation: false,
+            hydro_torque: false,
+            rolling: false,
+            ..el3
+        };
+        Ok(match name {
+            "EL3" => el3,
+            "EL3a" => Model {
+                drag: Some(DragLaw::D1),
+                lift: false,
+                ..el3
+            },
+            "EL3b" => no_rot,
+            "EL3c" => Model {
+                tangential: false,
+                ..no_rot
+            },
+            "EL3d" => Model {
+                tangential: false,
+                lift: false,
+                drag: Some(DragLaw::D1),
+                ..no_rot
+            },
+            "EL3e" => Model { lift: false, ..el3 },
+            "EL3f" => Model {
+                tangential: false,
+                lift: false,
+                ..no_rot
+            },
+            "dry" => Model {
+                undisturbed: false,
+                drag: None,
+                lift: false,
+                added_mass: false,
+                hydro_torque: false,
+                coupling: Coupling::Dry,
+                ..el3
+            },
+            _ => {
+                return Err(ParamError::new(
+                    "model.preset",
+                    format!("{name:?}"),
+                    Self::PRESETS,
+                ));
+            }
+        })
+    }
+
+    /// Any hydrodynamic force or torque on (the fluid is needed).
+    pub fn hydrodynamic(&self) -> bool {
+        self.undisturbed || self.drag.is_some() || self.lift || self.added_mass || self.hydro_torque
+    }
+    /// Vorticity is needed (lift, eq. 16, or torque, eq. 37).
+    pub fn needs_vorticity(&self) -> bool {
+        self.lift || self.hydro_torque
+    }
+    /// The bed surface (δ) is needed: F_d2 and lift (eqs. 12–20).
+    pub fn needs_bed(&self) -> bool {
+        self.lift || self.drag == Some(DragLaw::D2)
+    }
+    /// The volume fraction at particles is needed: F_d1 (eq. 10).
+    pub fn needs_phi(&self) -> bool {
+        self.drag == Some(DragLaw::D1)
+    }
+}
+
+/// The box: periodic in x, y; walls at `z0`, `z1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Domain {
+    pub lx: f64,
+    pub ly: f64,
+    pub z0: f64,
+    pub z1: f64,
+}
+
+/// Validated parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    pub re_tau: f64,
+    pub d_p: f64,
+    pub beta: f64,
+    pub shields: f64,
+    pub g: [f64; 3],
+    pub k_c: f64,
+    pub e_n: f64,
+    pub e_n_wall: f64,
+    pub mu_c: f64,
+    pub rolling: f64,
+    pub max_overlap: f64,
+    pub skin: f64,
+    pub model: Model,
+    /// Deposition FWHM widths, absolute (δ_i of eq. 1).
+    pub widths: [f64; 3],
+    pub epsilon: f64,
+    /// DEM step.
+    pub dt: f64,
+    pub substeps: u32,
+    pub min_steps_per_contact: f64,
+    pub domain: Domain,
+    pub seed: u64,
+    pub n_particles: usize,
+    pub polydispersity: f64,
+    pub threads: usize,
+}
+
+/// Numbers derived from the parameters (PHYSICS.md), for `coupler explain`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Derived {
+    /// Ga = Re_τ d_p / √Θ.
+    pub ga: f64,
+    /// θ_cr = ½[0.22 Ga^−0.6 + 0.06 exp(−17.77 Ga^−0.6)].
+    pub theta_cr: f64,
+    pub shields_over_critical: f64,
+    /// Exact linear-spring contact time of the smallest particle pair, √(m_eff(π²+ln²e_n)/k_c).
+    pub t_c: f64,
+    /// Largest admitted DEM step t_c / min_steps_per_contact.
+    pub dt_limit: f64,
+    pub dt: f64,
+    pub n_particles: usize,
+    /// Stokes response time (β + C_m) d_p² Re_τ / 18 (C_m = ½ with added mass, else 0).
+    pub tau_p: f64,
+}
+
+impl Derived {
+    /// `(name, value)` pairs for printing.
+    pub fn rows(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("Ga", self.ga),
+            ("theta_cr", self.theta_cr),
+            ("Theta/theta_cr", self.shields_over_critical),
+            ("t_c", self.t_c),
+            ("dt_limit", self.dt_limit),
+            ("dt", self.dt),
+            ("n_particles", self.n_particles as f64),
+            ("tau_p", self.tau_p),
+        ]
+    }
+}
+
+/// Particle volume π d³/6.
+pub fn volume(d: f64) -> f64 {
+    PI / 6.0 * d * d * d
+}
+
+/// Exact contact duration of the linear spring–dashpot (PHYSICS.md note on t_c).
+pub fn contact_time(m_eff: f64, k: f64, e: f64) -> f64 {
+    let l = e.ln();
+    (m_eff * (PI * PI + l * l) / k).sqrt()
+}
+
+/// Critical Shields number (PHYSICS.md; Soulsby–Whitehouse form quoted by the paper).
+pub fn theta_cr(ga: f64) -> f64 {
+    let a = ga.powf(-0.6);
+    0.5 * (0.22 * a + 0.06 * (-17.77 * a).exp())
+}
+
+fn vec_finite(key: &str, v: [f64; 3]) -> Result<[f64; 3], ParamError> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(v)
+    } else {
+        Err(ParamError::new(key, format!("{v:?}"), "finite components"))
+    }
+}
+
+impl ParticleParams {
+    /// The one validation pass.
+    pub fn validate(&self) -> Result<Config, ParamError> {
+        let p = &self.physics;
+        let re_tau = check::positive("physics.re_tau", p.re_tau)?;
+        let d_p = check::positive("physics.d_p", p.d_p)?;
+        let beta = check::positive("physics.beta", p.beta)?;
+        let shields = check::positive("physics.shields", p.shields)?;
+        let g = vec_finite("physics.g", p.g)?;
+        let c = &self.collision;
+        let k_c = check::positive("collision.k_c", c.k_c)?;
+        let e_n = check::in_left_open("collision.e_n", c.e_n, 0.0, 1.0)?;
+        let e_n_wall = match c.e_n_wall {
+            Some(e) => check::in_left_open("collision.e_n_wall", e, 0.0, 1.0)?,
+            None => e_n,
+        };
+        let mu_c = check::non_negative("collision.mu_c", c.mu_c)?;
+        let rolling = check::non_negative("collision.rolling", c.rolling)?;
+        let max_overlap = check::in_left_open("collision.max_overlap", c.max_overlap, 0.0, 1.0)?;
+        let skin = check::in_left_open("collision.skin", c.skin, 0.0, 2.0)?;
+
+        let m = &self.model;
+        let mut model = Model::preset(&m.preset)?;
+        if let Some(d) = &m.drag {
+            model.drag = DragLaw::parse(d)?;
+        }
+        let set = |slot: &mut bool, v: Option<bool>| {
+            if let Some(v) = v {
+                *slot = v
+            }
+        };
+        set(&mut model.undisturbed, m.undisturbed);
+        set(&mut model.lift, m.lift);
+        set(&mut model.added_mass, m.added_mass);
+        set(&mut model.body, m.body);
+        set(&mut model.tangential, m.tangential);
+        set(&mut model.rotation, m.rotation);
+        set(&mut model.hydro_torque, m.hydro_torque);
+        set(&mut model.rolling, m.rolling);
+        model.coupling = match m.coupling.as_str() {
+            "two_way" => Coupling::TwoWay,
+            "one_way" => Coupling::OneWay,
+            "dry" => Coupling::Dry,
+            s => {
+                return Err(ParamError::new(
+                    "model.coupling",
+                    format!("{s:?}"),
+                    "one of two_way, one_way, dry",
+                ));
+            }
+        };
+        if !model.rotation {
+            model.hydro_torque = false;
+            model.rolling = false;
+        }
+        if model.coupling == Coupling::Dry && model.hydrodynamic() {
+            return Err(ParamError::new(
+                "model.coupling",
+                "\"dry\"",
+                "a model without hydrodynamic forces (use preset \"dry\" or switch them off)",
+            ));
+        }
+
+        let dep = &self.deposition;
+        for (i, w) in dep.widths.iter().enumerate() {
+            check::positive(&format!("deposition.widths[{i}]"), *w)?;
+        }
+        let epsilon = check::in_left_open("deposition.epsilon", dep.epsilon, 0.0, 0.5)?;
+        let widths = dep.widths.map(|w| w * d_p);
+
+        let b = &self.bed;
+        let lx = check::positive("bed.lx", b.lx)?;
+        let ly = check::positive("bed.ly", b.ly)?;
+        let lz = check::positive("bed.lz", b.lz)?;
+        let polydispersity = check::in_closed("bed.polydispersity", b.polydispersity, 0.0, 0.5)?;
+        let d_max = d_p * (1.0 + polydispersity);
+        let cutoff = d_max * (1.0 + skin);
+        for (key, l) in [("bed.lx", lx), ("bed.ly", ly)] {
+            if l < 2.0 * cutoff {
+                return Err(ParamError::new(
+                    key,
+                    l,
+                    format!(">= 2 (d_max + skin) = {}", 2.0 * cutoff),
+                ));
+            }
+        }
+        if lz < 2.0 * d_max {
+            return Err(ParamError::new(
+                "bed.lz",
+                lz,
+                format!(">= 2 d_max = {}", 2.0 * d_max),
+            ));
+        }
+        let depth = check::non_negative("bed.depth", b.depth)?;
+        if depth > lz {
+            return Err(ParamError::new(
+                "bed.depth",
+                depth,
+                format!("<= bed.lz = {lz}"),
+            ));
+        }
+        let n_particles = match b.n_particles {
+            Some(n) => n,
+            None => (0.6 * lx * ly * depth / volume(d_p)).round() as usize,
+        };
+        if n_particles > u32::MAX as usize / 2 {
+            return Err(ParamError::new(
+                "bed.n_particles",
+                n_particles,
+                format!("<= {}", u32::MAX / 2),
+            ));
+        }
+
+        let t = &self.time;
+        let min_steps = check::positive("time.min_steps_per_contact", t.min_steps_per_contact)?;
+        let d_min = d_p * (1.0 - polydispersity);
+        let m_min = beta * volume(d_min);
+        let t_c = contact_time(0.5 * m_min, k_c, e_n).min(contact_time(m_min, k_c, e_n_wall));
+        let dt_limit = t_c / min_steps;
+        let dt = match t.dt {
+            Some(dt) => {
+                let dt = check::positive("time.dt", dt)?;
+                if dt > dt_limit {
+                    return Err(ParamError::new(
+                        "time.dt",
+                        dt,
+                        format!("<= t_c/{min_steps} = {dt_limit:.6e} (t_c = {t_c:.6e})"),
+                    ));
+                }
+                dt
+            }
+            None => dt_limit,
+        };
+        let threads = if self.threads == 0 { 1 } else { self.threads };
+        check::int_in("threads", threads as i64, 1, 1024)?;
+
+        Ok(Config {
+            re_tau,
+            d_p,
+            beta,
+            shields,
+            g,
+            k_c,
+            e_n,
+            e_n_wall,
+            mu_c,
+            rolling,
+            max_overlap,
+            skin,
+            model,
+            widths,
+            epsilon,
+            dt,
+            substeps: t.substeps,
+            min_steps_per_contact: min_steps,
+            domain: Domain {
+                lx,
+                ly,
+                z0: 0.0,
+                z1: lz,
+            },
+            seed: b.seed,
+            n_particles,
+            polydispersity,
+            threads,
+        })
+    }
+}
+
+impl Config {
+    /// Derived numbers (PHYSICS.md, "Parameters and derived numbers").
+    pub fn derived(&self) -> Derived {
+        let ga = self.re_tau * self.d_p / self.shields.sqrt();
+        let th = theta_cr(ga);
+        let d_min = self.d_p * (1.0 - self.polydispersity);
+        let m_min = self.beta * volume(d_min);
+        let t_c = contact_time(0.5 * m_min, self.k_c, self.e_n).min(contact_time(
+            m_min,
+            self.k_c,
+            self.e_n_wall,
+        ));
+        let c_m = if self.model.added_mass { 0.5 } else { 0.0 };
+        Derived {
+            ga,
+            theta_cr: th,
+            shields_over_critical: self.shields / th,
+            t_c,
+            dt_limit: t_c / self.min_steps_per_contact,
+            dt: self.dt,
+            n_particles: self.n_particles,
+            tau_p: (self.beta + c_m) * self.d_p * self.d_p * self.re_tau / 18.0,
+        }
+    }
+
+    /// Acceleration scale of the body force: F_b = V_p (β_i − 1)/(β − 1) · 1/(Θ d_p) e_g, which
+    /// is eq. 22 for the reference particle and scales with volume and density otherwise.
+    pub fn body_force(&self, d: f64, beta_i: f64) -> f64 {
+        volume(d) * (beta_i - 1.0) / ((self.beta - 1.0) * self.shields * self.d_p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn el3_derived_numbers_match_table_2() {
+        let c = ParticleParams::default().validate().unwrap();
+        let d = c.derived();
+        // Table 2 prints Ga and θ_cr to three significant figures.
+        assert!((d.ga - 14.9).abs() < 0.05, "Ga = {}", d.ga);
+        assert!(
+            (d.theta_cr - 0.0227).abs() < 5e-5,
+            "theta_cr = {}",
+            d.theta_cr
+        );
+        assert!(d.t_c / d.dt >= 10.0 - 1e-12);
+    }
+
+    #[test]
+    fn bad_inputs_name_key_value_and_range() {
+        let mut p = ParticleParams::default();
+        p.collision.e_n = 1.5;
+        assert_eq!(
+            p.validate().unwrap_err().to_string(),
+            "invalid `collision.e_n` = 1.5: allowed (0, 1]"
+        );
+        let mut p = ParticleParams::default();
+        p.physics.d_p = -1.0;
+        assert_eq!(p.validate().unwrap_err().key, "physics.d_p");
+        let mut p = ParticleParams::default();
+        p.collision.mu_c = -0.1;
+        assert_eq!(p.validate().unwrap_err().key, "collision.mu_c");
+        let mut p = ParticleParams::default();
+        p.time.dt = Some(1.0);
+        let e = p.validate().unwrap_err();
+        assert_eq!(e.key, "time.dt");
+        assert!(e.allowed.contains("t_c/10"), "{e}");
+        let mut p = ParticleParams::default();
+        p.model.preset = "EL9".into();
+        let e = p.validate().unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.value.as_str()),
+            ("model.preset", "\"EL9\"")
+        );
+        let mut p = ParticleParams::default();
+        p.model.drag = Some("magic".into());
+        assert_eq!(p.validate().unwrap_err().key, "model.drag");
+    }
+
+    #[test]
+    fn toml_rejects_unknown_keys_and_fills_defaults() {
+        let p: ParticleParams =
+            toml::from_str("[collision]\ne_n = 0.5\n[model]\npreset = \"EL3b\"").unwrap();
+        let c = p.validate().unwrap();
+        assert_eq!(c.e_n, 0.5);
+        assert!(!c.model.rotation && c.model.tangential && c.model.lift);
+        assert!(toml::from_str::<ParticleParams>("[collision]\nk = 1").is_err());
+    }
+
+    #[test]
+    fn presets_follow_table_4() {
+        let m = |s| Model::preset(s).unwrap();
+        assert_eq!(m("EL3a").drag, Some(DragLaw::D1));
+        assert!(!m("EL3a").lift && m("EL3a").rotation);
+        assert!(!m("EL3c").tangential && !m("EL3c").rotation && m("EL3c").lift);
+        assert!(!m("EL3d").lift && m("EL3d").drag == Some(DragLaw::D1) && !m("EL3d").tangential);
+        assert!(!m("EL3e").lift && m("EL3e").rotation && m("EL3e").tangential);
+        assert!(!m("EL3f").lift && !m("EL3f").tangential && !m("EL3f").rotation);
+        assert!(!m("dry").hydrodynamic());
+    }
+}

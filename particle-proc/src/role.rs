@@ -1,0 +1,401 @@
+//! [`ParticleRole`]: the DEM solver as a [`CoupledSolver`] (DESIGN.md, "The handshake").
+//!
+//! Each coupling step: φ is deposited at the current positions (bed surface z_b and, for
+//! F_d1, φ at the particles), the hydrodynamic terms are refreshed with the new fluid fields,
+//! and the DEM sub-steps run; `publish` deposits φ (eq. 4) and f_pf (eq. 44, the mean
+//! F_d + F_l + F_am of the step with the minus sign).
+
+use crate::coupling::BedSurface;
+use crate::deposit::{Depositor, Kernel, Stencil};
+use crate::error::DemError;
+use crate::params::{Config, Coupling, ParticleParams, volume};
+use crate::particles::Particles;
+use crate::solver::{Dem, FluidSource, GridFluid};
+use crate::vec3::V3;
+use rayon::prelude::*;
+use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
+use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef};
+
+/// 2-D bed statistics on the x–y nodes of the grid (`bed/stats`): index `i + nx j`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BedStats {
+    /// Bed elevation z_b (φ = 0.1).
+    pub zb: Vec<f64>,
+    /// Flux q (eq. 45), components x, y, z.
+    pub q: [Vec<f64>; 3],
+}
+
+pub struct ParticleRole {
+    dem: Dem,
+    grid: Option<CouplingGrid>,
+    depositor: Option<Depositor>,
+    /// φ at the current positions, when `phi_valid`.
+    phi: Vec<f64>,
+    phi_valid: bool,
+    bed: Option<BedSurface>,
+    /// Mean F_d + F_l + F_am per particle over the last coupling step.
+    feedback: Vec<V3>,
+}
+
+impl std::fmt::Debug for ParticleRole {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ParticleRole")
+            .field("dem", &self.dem)
+            .field("grid", &self.grid.is_some())
+            .finish()
+    }
+}
+
+const DIAGNOSTICS: [&str; 8] = [
+    "contacts",
+    "max_overlap",
+    "kinetic_energy",
+    "torque_held",
+    "neighbor_builds",
+    "substeps",
+    "mobile",
+    "time",
+];
+
+fn serr(quantity: &str, value: f64, message: impl Into<String>) -> SolverError {
+    SolverError::new(0, quantity, u64::MAX, value, message)
+}
+
+impl ParticleRole {
+    /// A role for given particles (a loaded bed). Works without a grid for a dry scene.
+    pub fn new(cfg: Config, particles: Particles) -> Result<Self, DemError> {
+        let n = particles.len();
+        Ok(Self {
+            dem: Dem::new(cfg, particles)?,
+            grid: None,
+            depositor: None,
+            phi: Vec::new(),
+            phi_valid: false,
+            bed: None,
+            feedback: vec![[0.0; 3]; n],
+        })
+    }
+
+    /// Validates `params`, generates the bed (seeded) and builds the role; the domain comes
+    /// from the parameters (grid-free for a dry scene).
+    pub fn from_params(params: &ParticleParams) -> Result<Self, DemError> {
+        let cfg = params.validate()?;
+        let (particles, _) = crate::bedgen::generate(&cfg)?;
+        Self::new(cfg, particles)
+    }
+
+    pub fn dem(&self) -> &Dem {
+        &self.dem
+    }
+    pub fn config(&self) -> &Config {
+        &self.dem.cfg
+    }
+
+    /// Positions `[x0, y0, z0, x1, …]`.
+    pub fn positions(&self) -> Vec<f64> {
+        self.dem.p.x.iter().flatten().copied().collect()
+    }
+    pub fn velocities(&self) -> Vec<f64> {
+        self.dem.p.v.iter().flatten().copied().collect()
+    }
+    pub fn angular_velocities(&self) -> Vec<f64> {
+        self.dem.p.omega.iter().flatten().copied().collect()
+    }
+
+    fn stencils(&self) -> Vec<Stencil> {
+        let (g, dep) = (
+            self.grid.as_ref().unwrap(),
+            self.depositor.as_ref().unwrap(),
+        );
+        let x = &self.dem.p.x;
+        self.dem.install(|| {
+            x.par_iter()
+                .with_min_len(64)
+                .map(|p| dep.stencil(g, *p))
+                .collect()
+        })
+    }
+
+    fn update_phi(&mut self) {
+        if self.phi_valid || self.grid.is_none() {
+            return;
+        }
+        let st = self.stencils();
+        let vals: Vec<f64> = self.dem.p.d.iter().map(|d| volume(*d)).collect();
+        let (g, dep) = (
+            self.grid.as_ref().unwrap(),
+            self.depositor.as_ref().unwrap(),
+        );
+        let mut phi = vec![0.0; g.n_nodes()];
+        self.dem.install(|| dep.deposit(g, &st, &vals, 1, &mut phi));
+        self.phi = phi;
+        self.phi_valid = true;
+    }
+
+    /// Bed elevation and flux on the x–y nodes (`bed/stats`); `None` without a grid.
+    pub fn bed_stats(&mut self) -> Option<BedStats> {
+        self.grid.as_ref()?;
+        self.update_phi();
+        let st = self.stencils();
+        let p = &self.dem.p;
+        let vals: Vec<f64> = (0..p.len())
+            .flat_map(|i| p.v[i].map(|c| c * volume(p.d[i])))
+            .collect();
+        let (g, dep) = (
+            self.grid.as_ref().unwrap(),
+            self.depositor.as_ref().unwrap(),
+        );
+        let q = dep.deposit_xy(g, &st, &vals, 3);
+        let plane = g.nx() * g.ny();
+        let zb = BedSurface::from_phi(g, &self.phi, BedSurface::LEVEL).zb;
+        Some(BedStats {
+            zb,
+            q: [0, 1, 2].map(|c| q[c * plane..(c + 1) * plane].to_vec()),
+        })
+    }
+
+    fn substeps(&self, dt: f64) -> Result<(usize, f64), SolverError> {
+        let cfg = &self.dem.cfg;
+        let n = if cfg.substeps > 0 {
+            cfg.substeps as usize
+        } else {
+            (dt / cfg.dt * (1.0 - 1e-12)).ceil().max(1.0) as usize
+        };
+        let h = dt / n as f64;
+        let limit = cfg.derived().dt_limit;
+        if !(h > 0.0 && h <= limit * (1.0 + 1e-12)) {
+            return Err(serr(
+                "dt",
+                h,
+                format!(
+                    "DEM step dt/{n} outside (0, t_c/{} = {limit:.6e}]",
+                    cfg.min_steps_per_contact
+                ),
+            ));
+        }
+        Ok((n, h))
+    }
+}
+
+impl CoupledSolver for ParticleRole {
+    fn role(&self) -> Role {
+        Role::Particle
+    }
+
+    fn inputs(&self) -> FieldMask {
+        let m = &self.dem.cfg.model;
+        if !m.hydrodynamic() || m.coupling == Coupling::Dry {
+            return FieldMask::EMPTY;
+        }
+        let mut f = FieldMask::of(&[Field::Velocity]);
+        if m.undisturbed {
+            f = f.with(Field::PressureGradient);
+        }
+        if m.needs_vorticity() {
+            f = f.with(Field::Vorticity);
+        }
+        if m.added_mass {
+            f = f.with(Field::MaterialAcceleration);
+        }
+        f
+    }
+
+    fn outputs(&self) -> FieldMask {
+        match self.dem.cfg.model.coupling {
+            Coupling::TwoWay => FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]),
+            _ => FieldMask::EMPTY,
+        }
+    }
+
+    fn diagnostic_names(&self) -> &'static [&'static str] {
+        &DIAGNOSTICS
+    }
+
+    fn grid(&self) -> Option<&CouplingGrid> {
+        self.grid.as_ref()
+    }
+
+    fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
+        let dom = self.dem.cfg.domain;
+        let (lz0, lz1) = (grid.z[0], grid.z[grid.nz() - 1]);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+        if !(close(grid.lx, dom.lx)
+            && close(grid.ly, dom.ly)
+            && close(lz0, dom.z0)
+            && close(lz1, dom.z1))
+        {
+            return Err(serr(
+                "grid",
+                grid.lx,
+                format!(
+                    "grid box {} x {} x [{lz0}, {lz1}] differs from the particle domain {} x {} x [{}, {}]",
+                    grid.lx, grid.ly, dom.lx, dom.ly, dom.z0, dom.z1
+                ),
+            ));
+        }
+        let cfg = &self.dem.cfg;
+        self.depositor = Some(Depositor::new(&grid, Kernel::new(cfg.widths, cfg.epsilon)));
+        self.grid = Some(grid);
+        self.phi_valid = false;
+        Ok(())
+    }
+
+    fn advance(
+        &mut self,
+        step: u64,
+        _t: f64,
+        dt: f64,
+        input: FieldsRef<'_>,
+    ) -> Result<Diagnostics, SolverError> {
+        let need = self.inputs();
+        let with_step = |mut e: SolverError| {
+            e.step = step;
+            e
+        };
+        if !need.is_empty() {
+            if self.grid.is_none() {
+                return Err(with_step(serr(
+                    "grid",
+                    0.0,
+                    "no coupling grid set before the first advance",
+                )));
+            }
+            if let Some(f) = need.fields().find(|f| !input.mask.contains(*f)) {
+                return Err(with_step(serr(
+                    f.name(),
+                    0.0,
+                    format!(
+                        "input {:?} lacks a field the model needs ({:?})",
+                        input.mask, need
+                    ),
+                )));
+            }
+            let n = self.grid.as_ref().unwrap().n_nodes();
+            if input.n_nodes != n {
+                return Err(with_step(serr(
+                    "n_nodes",
+                    input.n_nodes as f64,
+                    format!("input has {} nodes, grid {n}", input.n_nodes),
+                )));
+            }
+            if let Some((f, c, node)) = input.first_non_finite() {
+                let v = input.component(f, c).unwrap()[node];
+                return Err(SolverError::new(
+                    step,
+                    f.name(),
+                    node as u64,
+                    v,
+                    "non-finite fluid field",
+                ));
+            }
+        }
+        let (nsub, h) = self.substeps(dt).map_err(with_step)?;
+        let m = self.dem.cfg.model;
+        if !need.is_empty() && (m.needs_bed() || m.needs_phi()) {
+            self.update_phi();
+            self.bed = Some(BedSurface::from_phi(
+                self.grid.as_ref().unwrap(),
+                &self.phi,
+                BedSurface::LEVEL,
+            ));
+        }
+        let fluid = if need.is_empty() {
+            FluidSource::None
+        } else {
+            FluidSource::Grid(GridFluid {
+                grid: self.grid.as_ref().unwrap(),
+                fields: input,
+                phi: m.needs_phi().then_some(self.phi.as_slice()),
+                bed: self.bed.as_ref(),
+            })
+        };
+        self.dem.refresh_hydro(&fluid);
+        let mut contacts = 0.0f64;
+        let mut max_ov = 0.0f64;
+        let mut held = 0.0;
+        for _ in 0..nsub {
+            self.dem.step(h, &fluid).map_err(|e| e.into_solver(step))?;
+            contacts = contacts.max(self.dem.stats.contacts as f64);
+            max_ov = max_ov.max(self.dem.stats.max_overlap);
+            held += self.dem.stats.torque_held as f64;
+        }
+        self.feedback = self.dem.take_feedback(dt);
+        self.phi_valid = false;
+        let mobile = self.dem.p.n_mobile() as f64;
+        Ok(Diagnostics([
+            contacts,
+            max_ov,
+            self.dem.kinetic_energy(),
+            held,
+            self.dem.stats.neighbor_builds as f64,
+            nsub as f64,
+            mobile,
+            self.dem.time,
+        ]))
+    }
+
+    fn publish(&mut self, mut out: FieldsMut<'_>) -> Result<(), SolverError> {
+        let mask = self.outputs();
+        if mask.is_empty() {
+            return Ok(());
+        }
+        let Some(g) = self.grid.as_ref() else {
+            return Err(serr("grid", 0.0, "publish before set_grid"));
+        };
+        let n = g.n_nodes();
+        if out.n_nodes != n || !mask.fields().all(|f| out.mask.contains(f)) {
+            return Err(serr(
+                "payload",
+                out.n_nodes as f64,
+                format!(
+                    "publish needs {mask:?} on {n} nodes, got {:?} on {}",
+                    out.mask, out.n_nodes
+                ),
+            ));
+        }
+        self.update_phi();
+        out.field_mut(Field::VolumeFraction)
+            .unwrap()
+            .copy_from_slice(&self.phi);
+        let st = self.stencils();
+        let vals: Vec<f64> = self.feedback.iter().flat_map(|f| f.map(|c| -c)).collect();
+        let (g, dep) = (
+            self.grid.as_ref().unwrap(),
+            self.depositor.as_ref().unwrap(),
+        );
+        let f = out.field_mut(Field::FeedbackForce).unwrap();
+        self.dem.install(|| dep.deposit(g, &st, &vals, 3, f));
+        Ok(())
+    }
+
+    fn checkpoint(&self) -> Vec<u8> {
+        let mut b = self.dem.state_bytes();
+        for f in &self.feedback {
+            for c in f {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        b
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
+        let rest = self
+            .dem
+            .restore_bytes(bytes)
+            .map_err(|e| serr("checkpoint", bytes.len() as f64, e.to_string()))?;
+        let n = self.dem.p.len();
+        if rest.len() != n * 24 {
+            return Err(serr(
+                "checkpoint",
+                rest.len() as f64,
+                format!("feedback block of {} bytes, need {}", rest.len(), n * 24),
+            ));
+        }
+        let f = |k: usize| f64::from_le_bytes(rest[8 * k..8 * k + 8].try_into().unwrap());
+        self.feedback = (0..n)
+            .map(|i| [f(3 * i), f(3 * i + 1), f(3 * i + 2)])
+            .collect();
+        self.phi_valid = false;
+        Ok(())
+    }
+}

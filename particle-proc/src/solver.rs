@@ -1,0 +1,708 @@
+//! The DEM solver: eqs. 5–7 integrated with a second-order scheme.
+//!
+//! Per step `Δt` (positions x, velocities v, angular velocities ω, instantaneous accelerations
+//! a, α from the end of the previous step):
+//! 1. `x_{n+1} = x_n + Δt v_n + ½Δt² a_n`, predictors `v* = v_n + Δt a_n`, `ω* = ω_n + Δt α_n`;
+//! 2. contacts over the step: impulse `J` and angular impulse `L` (see [`crate::contact`]),
+//!    the hydrodynamic force at `(x_{n+1}, v*)` (trapezoid with the one at `n`);
+//! 3. `v_{n+1} = v_n + [J + ½Δt (F_h,n + F_h,n+1) + Δt F_b]/m_eff`, the same for ω with `I_p`;
+//! 4. `a_{n+1}`, `α_{n+1}` from the instantaneous forces at `(x_{n+1}, v*)`.
+//!
+//! Without velocity-dependent forces this is velocity Verlet; the contact impulses stay
+//! second order through contact onset and release. The order is measured in `verify`
+//! (restitution vs steps per contact, Stokes settling transient vs Δt).
+//!
+//! Parallel loops are gathers per particle with a fixed summation order (neighbour rows are
+//! sorted by index), so 1 and N threads give bit-identical trajectories.
+
+use crate::contact::{Body, ContactLaw, ContactSum, Pair, damping_ratio};
+use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
+use crate::error::{DemError, StepError};
+use crate::hydro::{C_M, Hydro, HydroForce, Sample};
+use crate::neighbor::{NeighborList, min_image};
+use crate::params::{Config, volume};
+use crate::particles::Particles;
+use crate::vec3::*;
+use rayon::prelude::*;
+use schemas::{CouplingGrid, Field, FieldsRef};
+
+/// Where the fluid quantities at the particles come from.
+#[derive(Debug)]
+pub enum FluidSource<'a> {
+    /// No fluid (dry granular scene): hydrodynamic terms must be off.
+    None,
+    /// Fluid at rest everywhere; δ is the gap to the bottom wall.
+    Quiescent,
+    /// Fields on the coupling grid.
+    Grid(GridFluid<'a>),
+}
+
+/// Fluid fields on the coupling grid plus what the particle side derived from its own φ.
+#[derive(Debug)]
+pub struct GridFluid<'a> {
+    pub grid: &'a CouplingGrid,
+    pub fields: FieldsRef<'a>,
+    /// Deposited φ (needed by F_d1).
+    pub phi: Option<&'a [f64]>,
+    /// Bed surface (needed by F_d2 and lift).
+    pub bed: Option<&'a BedSurface>,
+}
+
+/// Per-particle integrator state besides [`Particles`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Dyn {
+    acc: V3,
+    alpha: V3,
+    /// Instantaneous contact force and torque, hydrodynamic force, torque and feedback part,
+    /// all at the end of the last step.
+    fc: V3,
+    tc: V3,
+    fh: V3,
+    th: V3,
+    ffb: V3,
+    /// Feedback impulse accumulated since the last [`Dem::take_feedback`].
+    fb_impulse: V3,
+}
+
+/// Counters of the last step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepStats {
+    pub contacts: u64,
+    /// Largest overlap relative to the smaller diameter of the pair.
+    pub max_overlap: f64,
+    pub torque_held: u64,
+    pub neighbor_builds: u64,
+}
+
+pub struct Dem {
+    pub cfg: Config,
+    pub p: Particles,
+    law: ContactLaw,
+    hydro: Hydro,
+    nl: NeighborList,
+    pool: rayon::ThreadPool,
+    /// Translational inertia (β + C_m) V_p (C_m only with added mass), rotational I_p, body force.
+    mass: Vec<f64>,
+    mass_phys: Vec<f64>,
+    inertia: Vec<f64>,
+    body: Vec<V3>,
+    dynm: Vec<Dyn>,
+    x_old: Vec<V3>,
+    v_pred: Vec<V3>,
+    w_pred: Vec<V3>,
+    primed: bool,
+    pub time: f64,
+    pub steps: u64,
+    pub stats: StepStats,
+    /// Time-accumulated torque-held count (Re_r ≥ 100).
+    pub torque_held_total: u64,
+}
+
+impl std::fmt::Debug for Dem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Dem")
+            .field("n", &self.p.len())
+            .field("time", &self.time)
+            .field("steps", &self.steps)
+            .finish()
+    }
+}
+
+const CHUNK: usize = 256;
+
+impl Dem {
+    /// A solver for `particles` under `cfg`; checks the particles against the domain.
+    pub fn new(cfg: Config, particles: Particles) -> Result<Self, DemError> {
+        let n = particles.len();
+        let dom = cfg.domain;
+        for i in 0..n {
+            let (x, d) = (particles.x[i], particles.d[i]);
+            if !(d.is_finite() && d > 0.0) {
+                return Err(StepError {
+                    index: i,
+                    quantity: "d",
+                    value: d,
+                    message: "diameter must be > 0".into(),
+                }
+                .into());
+            }
+            if !(particles.beta[i].is_finite() && particles.beta[i] > 0.0) {
+                let value = particles.beta[i];
+                return Err(StepError {
+                    index: i,
+                    quantity: "beta",
+                    value,
+                    message: "density ratio must be > 0".into(),
+                }
+                .into());
+            }
+            if !(x[2] > dom.z0 && x[2] < dom.z1) || !x.iter().all(|c| c.is_finite()) {
+                return Err(StepError {
+                    index: i,
+                    quantity: "z",
+                    value: x[2],
+                    message: format!("outside ({}, {})", dom.z0, dom.z1),
+                }
+                .into());
+            }
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .build()
+            .map_err(|e| DemError::Data(format!("thread pool: {e}")))?;
+        let m = cfg.model;
+        let law = ContactLaw {
+            k: cfg.k_c,
+            zeta: damping_ratio(cfg.e_n),
+            zeta_wall: damping_ratio(cfg.e_n_wall),
+            mu: cfg.mu_c,
+            rolling: cfg.rolling,
+            tangential: m.tangential,
+            rolling_on: m.rolling && m.rotation,
+            rotation: m.rotation,
+        };
+        let hydro = Hydro {
+            model: m,
+            re_tau: cfg.re_tau,
+            g: cfg.g,
+        };
+        let c_m = if m.added_mass { C_M } else { 0.0 };
+        let mass_phys: Vec<f64> = (0..n)
+            .map(|i| particles.beta[i] * volume(particles.d[i]))
+            .collect();
+        let mass = (0..n)
+            .map(|i| (particles.beta[i] + c_m) * volume(particles.d[i]))
+            .collect();
+        let inertia = (0..n)
+            .map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5))
+            .collect();
+        let body = (0..n)
+            .map(|i| {
+                if m.body {
+                    [0.0, 0.0, -cfg.body_force(particles.d[i], particles.beta[i])]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        let skin = cfg.skin * cfg.d_p;
+        Ok(Self {
+            law,
+            hydro,
+            nl: NeighborList::new(skin),
+            pool,
+            mass,
+            mass_phys,
+            inertia,
+            body,
+            dynm: vec![Dyn::default(); n],
+            x_old: particles.x.clone(),
+            v_pred: particles.v.clone(),
+            w_pred: particles.omega.clone(),
+            primed: false,
+            time: 0.0,
+            steps: 0,
+            stats: StepStats::default(),
+            torque_held_total: 0,
+            p: particles,
+            cfg,
+        })
+    }
+
+    pub fn threads(&self) -> usize {
+        self.cfg.threads
+    }
+
+    /// Runs `f` inside this solver's thread pool.
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(f)
+    }
+
+    /// Fluid quantities at particle `i` located at `x`.
+    fn sample(&self, fluid: &FluidSource<'_>, i: usize, x: V3) -> Sample {
+        let m = &self.cfg.model;
+        match fluid {
+            FluidSource::None => Sample::default(),
+            FluidSource::Quiescent => Sample {
+                delta: x[2] - 0.5 * self.p.d[i] - self.cfg.domain.z0,
+                ..Default::default()
+            },
+            FluidSource::Grid(gf) => {
+                let g = gf.grid;
+                let c = locate(g, x);
+                let mut s = Sample {
+                    u: interpolate_vec(g, &c, &gf.fields, Field::Velocity),
+                    ..Default::default()
+                };
+                if m.undisturbed {
+                    s.grad_p = interpolate_vec(g, &c, &gf.fields, Field::PressureGradient);
+                }
+                if m.needs_vorticity() {
+                    s.omega = interpolate_vec(g, &c, &gf.fields, Field::Vorticity);
+                }
+                if m.added_mass {
+                    s.du_dt = interpolate_vec(g, &c, &gf.fields, Field::MaterialAcceleration);
+                }
+                if let (true, Some(phi)) = (m.needs_phi(), gf.phi) {
+                    s.phi = interpolate(g, &c, phi);
+                }
+                s.delta = match (m.needs_bed(), gf.bed) {
+                    (true, Some(b)) => x[2] - 0.5 * self.p.d[i] - b.at(g, x[0], x[1]),
+                    _ => x[2] - 0.5 * self.p.d[i] - g.z[0],
+                };
+                s
+            }
+        }
+    }
+
+    fn hydro_at(&self, fluid: &FluidSource<'_>, i: usize, x: V3, v: V3, w: V3) -> HydroForce {
+        if self.p.fixed[i] || !self.cfg.model.hydrodynamic() || matches!(fluid, FluidSource::None) {
+            return HydroForce::default();
+        }
+        let s = self.sample(fluid, i, x);
+        self.hydro.force(&s, v, w, self.p.d[i], self.p.beta[i])
+    }
+
+    /// All contacts of particle `i` over the current step (walls included).
+    fn contacts_of(&self, i: usize, dt: f64) -> ContactSum {
+        let mut acc = ContactSum::default();
+        if self.p.fixed[i] {
+            return acc;
+        }
+        let p = &self.p;
+        let dom = &self.cfg.domain;
+        let half = 0.5 * dt;
+        let body = |k: usize, r: f64| -> Body {
+            let (v, w) = (p.v[k], p.omega[k]);
+            Body {
+                r,
+                m: self.mass_phys[k],
+                inertia: self.inertia[k],
+                v_mid: if p.fixed[k] {
+                    [0.0; 3]
+                } else {
+                    axpy(v, half, self.dynm[k].acc)
+                },
+                v_end: self.v_pred[k],
+                w_mid: if p.fixed[k] {
+                    [0.0; 3]
+                } else {
+                    axpy(w, half, self.dynm[k].alpha)
+                },
+                w_end: self.w_pred[k],
+                w_start: w,
+            }
+        };
+        let ri = 0.5 * p.d[i];
+        let bi = body(i, ri);
+        for &j in self.nl.neighbors(i) {
+            let j = j as usize;
+            let rj = 0.5 * p.d[j];
+            let bj = body(j, rj);
+            let pair = Pair {
+                r0: min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly),
+                r1: min_image(p.x[i], p.x[j], dom.lx, dom.ly),
+                reach: ri + rj,
+                m_eff: bi.m * bj.m / (bi.m + bj.m),
+                i_red: if p.fixed[j] {
+                    bi.inertia
+                } else {
+                    bi.inertia * bj.inertia / (bi.inertia + bj.inertia)
+                },
+                r_roll: p.d[i] * p.d[j] / (2.0 * (p.d[i] + p.d[j])),
+                zeta: self.law.zeta,
+            };
+            let ov = self.law.add(&pair, &bi, &bj, dt, &mut acc);
+            acc.max_overlap = acc.max_overlap.max(ov / p.d[i].min(p.d[j]));
+        }
+        let wall = Body {
+            r: 0.0,
+            m: f64::INFINITY,
+            inertia: f64::INFINITY,
+            v_mid: [0.0; 3],
+            v_end: [0.0; 3],
+            w_mid: [0.0; 3],
+            w_end: [0.0; 3],
+            w_start: [0.0; 3],
+        };
+        let (z_old, z_new) = (self.x_old[i][2], p.x[i][2]);
+        for (r0, r1) in [
+            ([0.0, 0.0, dom.z0 - z_old], [0.0, 0.0, dom.z0 - z_new]),
+            ([0.0, 0.0, dom.z1 - z_old], [0.0, 0.0, dom.z1 - z_new]),
+        ] {
+            let pair = Pair {
+                r0,
+                r1,
+                reach: ri,
+                m_eff: bi.m,
+                i_red: bi.inertia,
+                r_roll: ri,
+                zeta: self.law.zeta_wall,
+            };
+            let ov = self.law.add(&pair, &bi, &wall, dt, &mut acc);
+            acc.max_overlap = acc.max_overlap.max(ov / p.d[i]);
+        }
+        acc
+    }
+
+    fn rebuild_if_needed(&mut self) {
+        let dom = self.cfg.domain;
+        let (nl, p) = (&mut self.nl, &self.p);
+        self.pool.install(|| {
+            if nl.needs_rebuild(p, &dom) {
+                nl.build(p, &dom);
+            }
+        });
+    }
+
+    /// Instantaneous forces at the current state (start of a run, after a restore, or when the
+    /// fluid fields change at a coupling step): a_n, α_n and the stored hydrodynamic terms.
+    pub fn prime(&mut self, fluid: &FluidSource<'_>) {
+        self.rebuild_if_needed();
+        self.x_old.clone_from(&self.p.x);
+        self.v_pred.clone_from(&self.p.v);
+        self.w_pred.clone_from(&self.p.omega);
+        let n = self.p.len();
+        let this = &*self;
+        let (cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| {
+                    (
+                        this.contacts_of(i, 0.0),
+                        this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i]),
+                    )
+                })
+                .unzip()
+        });
+        for i in 0..n {
+            self.set_forces(i, &cs[i], &hs[i]);
+        }
+        self.primed = true;
+    }
+
+    /// Re-evaluates the hydrodynamic terms at the current state with new fluid fields.
+    pub fn refresh_hydro(&mut self, fluid: &FluidSource<'_>) {
+        if !self.primed {
+            return self.prime(fluid);
+        }
+        let n = self.p.len();
+        let this = &*self;
+        let hs: Vec<HydroForce> = this.pool.install(|| {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i]))
+                .collect()
+        });
+        for (i, h) in hs.iter().enumerate() {
+            let cs = ContactSum {
+                force: self.dynm[i].fc,
+                torque: self.dynm[i].tc,
+                ..Default::default()
+            };
+            self.set_forces(i, &cs, h);
+        }
+    }
+
+    fn set_forces(&mut self, i: usize, c: &ContactSum, h: &HydroForce) {
+        let d = &mut self.dynm[i];
+        d.fc = c.force;
+        d.tc = c.torque;
+        d.fh = h.force;
+        d.th = h.torque;
+        d.ffb = h.feedback;
+        if self.p.fixed[i] {
+            d.acc = [0.0; 3];
+            d.alpha = [0.0; 3];
+        } else {
+            d.acc = scale(add(add(c.force, h.force), self.body[i]), 1.0 / self.mass[i]);
+            d.alpha = if self.cfg.model.rotation {
+                scale(add(c.torque, h.torque), 1.0 / self.inertia[i])
+            } else {
+                [0.0; 3]
+            };
+        }
+    }
+
+    /// One DEM step of length `dt`.
+    pub fn step(&mut self, dt: f64, fluid: &FluidSource<'_>) -> Result<(), StepError> {
+        if !self.primed {
+            self.prime(fluid);
+        }
+        let n = self.p.len();
+        let dom = self.cfg.domain;
+        let rotation = self.cfg.model.rotation;
+        // 1. drift and predictors
+        {
+            let dynm = &self.dynm;
+            let fixed = &self.p.fixed;
+            let (x, v, w) = (&mut self.p.x, &self.p.v, &self.p.omega);
+            let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
+            self.pool.install(|| {
+                (x, xo, vp, wp)
+                    .into_par_iter()
+                    .enumerate()
+                    .with_min_len(CHUNK)
+                    .for_each(|(i, (x, xo, vp, wp))| {
+                        *xo = *x;
+                        if fixed[i] {
+                            *vp = [0.0; 3];
+                            *wp = [0.0; 3];
+                            return;
+                        }
+                        let a = dynm[i].acc;
+                        let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
+                        xn[0] = xn[0].rem_euclid(dom.lx);
+                        xn[1] = xn[1].rem_euclid(dom.ly);
+                        // rem_euclid can round up to l itself
+                        if xn[0] >= dom.lx {
+                            xn[0] = 0.0;
+                        }
+                        if xn[1] >= dom.ly {
+                            xn[1] = 0.0;
+                        }
+                        *x = xn;
+                        *vp = axpy(v[i], dt, a);
+                        *wp = if rotation {
+                            axpy(w[i], dt, dynm[i].alpha)
+                        } else {
+                            [0.0; 3]
+                        };
+                    });
+            });
+        }
+        if let Some(i) = self.pool.install(|| {
+            self.p.x.par_iter().position_first(|x| {
+                !(x.iter().all(|c| c.is_finite()) && x[2] > dom.z0 && x[2] < dom.z1)
+            })
+        }) {
+            let x = self.p.x[i];
+            let (quantity, value) = if x.iter().all(|c| c.is_finite()) {
+                ("z", x[2])
+            } else {
+                ("x", x[0] + x[1] + x[2])
+            };
+            return Err(StepError {
+                index: i,
+                quantity,
+                value,
+                message: format!(
+                    "particle left the domain ({}, {}) or is not finite",
+                    dom.z0, dom.z1
+                ),
+            });
+        }
+        // 2. neighbours
+        self.rebuild_if_needed();
+        // 3. contacts and hydrodynamics
+        let this = &*self;
+        let (cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| {
+                    (
+                        this.contacts_of(i, dt),
+                        this.hydro_at(fluid, i, this.p.x[i], this.v_pred[i], this.w_pred[i]),
+                    )
+                })
+                .unzip()
+        });
+        // 4. velocity update
+        let c_m_v = self.cfg.model.added_mass;
+        {
+            let (mass, inertia, body, fixed, d) = (
+                &self.mass,
+                &self.inertia,
+                &self.body,
+                &self.p.fixed,
+                &self.p.d,
+            );
+            let (v, w, dynm) = (&mut self.p.v, &mut self.p.omega, &mut self.dynm);
+            self.pool.install(|| {
+                (v, w, dynm)
+                    .into_par_iter()
+                    .enumerate()
+                    .with_min_len(CHUNK)
+                    .for_each(|(i, (v, w, dy))| {
+                        if fixed[i] {
+                            return;
+                        }
+                        let (c, h) = (&cs[i], &hs[i]);
+                        let imp = add(
+                            add(c.impulse, scale(add(dy.fh, h.force), 0.5 * dt)),
+                            scale(body[i], dt),
+                        );
+                        let vn = axpy(*v, 1.0 / mass[i], imp);
+                        let mut fbi = scale(add(dy.ffb, h.feedback), 0.5 * dt);
+                        if c_m_v {
+                            fbi = axpy(fbi, -C_M * volume(d[i]), sub(vn, *v)); // −C_m V_p dv/dt (eq. 21)
+                        }
+                        dy.fb_impulse = add(dy.fb_impulse, fbi);
+                        *v = vn;
+                        if rotation {
+                            let ang = add(c.ang_impulse, scale(add(dy.th, h.torque), 0.5 * dt));
+                            *w = axpy(*w, 1.0 / inertia[i], ang);
+                        }
+                    });
+            });
+        }
+        let mut stats = StepStats {
+            neighbor_builds: self.nl.builds,
+            ..Default::default()
+        };
+        for i in 0..n {
+            self.set_forces(i, &cs[i], &hs[i]);
+            stats.contacts += cs[i].n_contacts as u64;
+            stats.max_overlap = stats.max_overlap.max(cs[i].max_overlap);
+            stats.torque_held += hs[i].torque_held as u64;
+        }
+        self.torque_held_total += stats.torque_held;
+        self.stats = stats;
+        self.time += dt;
+        self.steps += 1;
+        if let Some(i) = (0..n).find(|&i| cs[i].max_overlap > self.cfg.max_overlap) {
+            return Err(StepError {
+                index: i,
+                quantity: "overlap",
+                value: cs[i].max_overlap,
+                message: format!(
+                    "overlap / d_p above collision.max_overlap = {}",
+                    self.cfg.max_overlap
+                ),
+            });
+        }
+        if let Some(i) = (0..n).find(|&i| {
+            !(self.p.v[i]
+                .iter()
+                .chain(&self.p.omega[i])
+                .all(|c| c.is_finite()))
+        }) {
+            return Err(StepError {
+                index: i,
+                quantity: "v",
+                value: norm(self.p.v[i]),
+                message: "non-finite velocity".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The feedback impulse per particle since the last call, divided by `dt`: the mean
+    /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
+    pub fn take_feedback(&mut self, dt: f64) -> Vec<V3> {
+        self.dynm
+            .iter_mut()
+            .map(|d| scale(std::mem::take(&mut d.fb_impulse), 1.0 / dt))
+            .collect()
+    }
+
+    /// Kinetic energy, translational + rotational, of the mobile particles (physical mass).
+    pub fn kinetic_energy(&self) -> f64 {
+        (0..self.p.len())
+            .filter(|i| !self.p.fixed[*i])
+            .map(|i| {
+                0.5 * self.mass_phys[i] * dot(self.p.v[i], self.p.v[i])
+                    + 0.5 * self.inertia[i] * dot(self.p.omega[i], self.p.omega[i])
+            })
+            .sum()
+    }
+
+    /// Elastic energy stored in the contacts at the current positions (½ k δ² per contact).
+    pub fn contact_energy(&self) -> f64 {
+        let (p, dom) = (&self.p, &self.cfg.domain);
+        let mut e = 0.0;
+        for i in 0..p.len() {
+            for &j in self.nl.neighbors(i) {
+                let j = j as usize;
+                let dij = 0.5 * (p.d[i] + p.d[j]) - norm(min_image(p.x[i], p.x[j], dom.lx, dom.ly));
+                if dij > 0.0 {
+                    // each pair is seen from both sides (fixed rows are empty: count once there)
+                    e += if p.fixed[j] { 0.5 } else { 0.25 } * self.cfg.k_c * dij * dij;
+                }
+            }
+            let r = 0.5 * p.d[i];
+            for gap in [p.x[i][2] - dom.z0, dom.z1 - p.x[i][2]] {
+                if r > gap && !p.fixed[i] {
+                    e += 0.5 * self.cfg.k_c * (r - gap) * (r - gap);
+                }
+            }
+        }
+        e
+    }
+
+    /// Full state as bytes (checkpoint): particles, integrator state, time, counters.
+    pub fn state_bytes(&self) -> Vec<u8> {
+        let mut b = self.p.to_bytes();
+        b.extend_from_slice(&self.time.to_le_bytes());
+        b.extend_from_slice(&self.steps.to_le_bytes());
+        b.extend_from_slice(&self.torque_held_total.to_le_bytes());
+        b.push(self.primed as u8);
+        for d in &self.dynm {
+            for v in [d.acc, d.alpha, d.fc, d.tc, d.fh, d.th, d.ffb, d.fb_impulse] {
+                for c in v {
+                    b.extend_from_slice(&c.to_le_bytes());
+                }
+            }
+        }
+        b
+    }
+
+    /// Inverse of [`state_bytes`](Self::state_bytes); returns the bytes after the state.
+    pub fn restore_bytes<'b>(&mut self, b: &'b [u8]) -> Result<&'b [u8], DemError> {
+        let (p, rest) = Particles::from_bytes(b)?;
+        if p.len() != self.p.len()
+            || p.d != self.p.d
+            || p.beta != self.p.beta
+            || p.fixed != self.p.fixed
+        {
+            return Err(DemError::Data(
+                "checkpoint holds other particles (count, diameters, densities or fixed flags)"
+                    .into(),
+            ));
+        }
+        let need = 8 * 3 + 1 + p.len() * 8 * 24;
+        if rest.len() < need {
+            return Err(DemError::Data(format!(
+                "checkpoint truncated: {} bytes after particles, need {need}",
+                rest.len()
+            )));
+        }
+        let mut at = 0;
+        let mut f = || {
+            let v = f64::from_le_bytes(rest[at..at + 8].try_into().unwrap());
+            at += 8;
+            v
+        };
+        self.time = f();
+        self.steps = f().to_bits();
+        self.torque_held_total = f().to_bits();
+        let primed = rest[24] != 0;
+        at = 25;
+        let mut f = || {
+            let v = f64::from_le_bytes(rest[at..at + 8].try_into().unwrap());
+            at += 8;
+            v
+        };
+        for d in self.dynm.iter_mut() {
+            let mut v3 = || [f(), f(), f()];
+            *d = Dyn {
+                acc: v3(),
+                alpha: v3(),
+                fc: v3(),
+                tc: v3(),
+                fh: v3(),
+                th: v3(),
+                ffb: v3(),
+                fb_impulse: v3(),
+            };
+        }
+        self.p = p;
+        self.primed = primed;
+        self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
+        self.rebuild_if_needed();
+        Ok(&rest[need..])
+    }
+}
