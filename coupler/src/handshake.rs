@@ -6,7 +6,7 @@ use crate::record::{Entry, RecordError, RecordStats, Recorder, field_bytes};
 use crate::scene::{Scene, Scheme};
 use crate::supervise::{SuperviseError, Supervisor};
 use schemas::solver::Role;
-use schemas::wire::{Command, Control, Status, StatusKind, untext};
+use schemas::wire::{Command, Control, PUBLISH_STATE, Status, StatusKind, untext};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -16,10 +16,10 @@ use transport::{Endpoint, RunPrefix, Stream, TransportError, Wake};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("step {step}: {source}")]
-    Transport { step: u64, source: TransportError },
-    #[error("step {step}: {source}")]
-    Process { step: u64, source: SuperviseError },
+    #[error("step {step}: {cause}")]
+    Transport { step: u64, cause: TransportError },
+    #[error("step {step}: {cause}")]
+    Process { step: u64, cause: SuperviseError },
     #[error("step {step}: the {role} solver reported: {quantity}[{index}] = {value}: {message}")]
     Solver {
         step: u64,
@@ -39,9 +39,9 @@ impl RunError {
     /// The step at which the run stopped, where one applies.
     pub fn step(&self) -> Option<u64> {
         match self {
-            RunError::Transport { step, .. }
-            | RunError::Process { step, .. }
-            | RunError::Solver { step, .. } => Some(*step),
+            RunError::Transport { step, .. } | RunError::Process { step, .. } | RunError::Solver { step, .. } => {
+                Some(*step)
+            }
             _ => None,
         }
     }
@@ -135,18 +135,16 @@ pub fn streams(scene: &Scene) -> Vec<Stream> {
             s.push(Stream::ParticleFeedback);
         }
     }
+    if scene.particles.is_some() {
+        s.push(Stream::ParticleState);
+    }
     s
 }
 
 /// Runs a scene: spawns the solvers, drives the handshake, records to `out/run.mcap`,
 /// writes `out/summary.json`. The summary is written on failure too, and the recording
 /// stays readable up to the last complete step.
-pub fn run(
-    scene: &Scene,
-    out: &std::path::Path,
-    launch: &Launch,
-    progress: bool,
-) -> Result<Summary, RunError> {
+pub fn run(scene: &Scene, out: &std::path::Path, launch: &Launch, progress: bool) -> Result<Summary, RunError> {
     let io = |what: &str, e: std::io::Error| RunError::Io(format!("{what}: {e}"));
     std::fs::create_dir_all(out).map_err(|e| io(&format!("create {}", out.display()), e))?;
     let scene_path = out.join("scene.toml");
@@ -163,26 +161,19 @@ pub fn run(
     topics.extend(streams.iter().map(|s| s.name()));
     let recorder = Recorder::start(&out.join("run.mcap"), crate::metadata(scene), &topics)?;
 
-    let at0 = |source| RunError::Transport { step: 0, source };
+    let at0 = |source| RunError::Transport { step: 0, cause: source };
     let endpoint = Endpoint::join(&prefix, "coupler", scene.hash()).map_err(at0)?;
     let waiter = Waiter::new(&endpoint, Wake::Coupler).map_err(at0)?;
-    let control =
-        MessagePublisher::new(endpoint.control_service().map_err(at0)?, "control").map_err(at0)?;
+    let control = MessagePublisher::new(endpoint.control_service().map_err(at0)?, "control").map_err(at0)?;
     let mut status = Vec::new();
     for &r in &roles {
-        let sub = MessageSubscriber::new(
-            &endpoint.status_service(r).map_err(at0)?,
-            format!("status/{r}"),
-        )
-        .map_err(at0)?;
+        let sub =
+            MessageSubscriber::new(&endpoint.status_service(r).map_err(at0)?, format!("status/{r}")).map_err(at0)?;
         status.push((r, sub, Waker::new(&endpoint, Wake::Solver(r)).map_err(at0)?));
     }
     let mut subs = Vec::new();
     for &s in &streams {
-        subs.push(
-            FieldSubscriber::new(&endpoint.field_service(s).map_err(at0)?, s.name())
-                .map_err(at0)?,
-        );
+        subs.push(FieldSubscriber::new(&endpoint.field_service(s).map_err(at0)?, s.name()).map_err(at0)?);
     }
     let ports = Ports {
         endpoint,
@@ -214,7 +205,7 @@ pub fn run(
         }
         supervisor
             .spawn(r, exe, &args)
-            .map_err(|source| RunError::Process { step: 0, source })?;
+            .map_err(|source| RunError::Process { step: 0, cause: source })?;
     }
 
     let mut c = Coupling {
@@ -299,17 +290,22 @@ impl Coupling<'_> {
         time: f64,
         dt: f64,
     ) -> Result<(), RunError> {
+        let out_step = if command == Command::Advance { step + 1 } else { step };
         let ctl = Control {
             command: command as u32,
             targets,
             substeps: self.scene.run.substeps,
-            _pad: 0,
+            flags: if out_step % self.scene.record.state_every == 0 {
+                PUBLISH_STATE
+            } else {
+                0
+            },
             step,
             input_step,
             time,
             dt,
         };
-        let at = |source| RunError::Transport { step, source };
+        let at = |source| RunError::Transport { step, cause: source };
         self.ports.control.send(ctl).map_err(at)?;
         let json = serde_json::json!({
             "command": format!("{command:?}").to_lowercase(), "targets": targets, "substeps": ctl.substeps,
@@ -335,9 +331,7 @@ impl Coupling<'_> {
         let what = format!("{:?} at step {step}", kind);
         let timeout = self.timeout;
         while pending != 0 {
-            let Coupling {
-                ports, supervisor, ..
-            } = self;
+            let Coupling { ports, supervisor, .. } = self;
             let mut died = None;
             let got = ports.waiter.until(
                 &what,
@@ -364,17 +358,17 @@ impl Coupling<'_> {
             );
             let got = match (got, died) {
                 (Ok(g), _) => g,
-                (Err(_), Some(source)) => return Err(RunError::Process { step, source }),
+                (Err(_), Some(source)) => return Err(RunError::Process { step, cause: source }),
                 (Err(TransportError::Timeout { what, waited }), None) => {
                     return Err(RunError::Transport {
                         step,
-                        source: TransportError::Timeout {
+                        cause: TransportError::Timeout {
                             what: format!("{what} (pending: {})", names(pending)),
                             waited,
                         },
                     });
                 }
-                (Err(source), None) => return Err(RunError::Transport { step, source }),
+                (Err(source), None) => return Err(RunError::Transport { step, cause: source }),
             };
             let (role, s) = got;
             self.record_status(role, &s)?;
@@ -391,25 +385,16 @@ impl Coupling<'_> {
                 }
                 Some(k) if k == kind && s.step == step => {
                     pending &= !bit(role);
-                    self.timing.fluid += if role == Role::Fluid {
-                        s.solve_seconds
-                    } else {
-                        0.0
-                    };
-                    self.timing.particle += if role == Role::Particle {
-                        s.solve_seconds
-                    } else {
-                        0.0
-                    };
+                    self.timing.fluid += if role == Role::Fluid { s.solve_seconds } else { 0.0 };
+                    self.timing.particle += if role == Role::Particle { s.solve_seconds } else { 0.0 };
                     if kind == StatusKind::Done {
-                        self.last_status
-                            .insert(role.name().to_string(), s.diagnostics.to_vec());
+                        self.last_status.insert(role.name().to_string(), s.diagnostics.to_vec());
                     }
                 }
                 other => {
                     return Err(RunError::Transport {
                         step,
-                        source: TransportError::Protocol {
+                        cause: TransportError::Protocol {
                             what: format!(
                                 "{role} solver sent {other:?} for step {} while {what} was expected",
                                 s.step
@@ -456,11 +441,11 @@ impl Coupling<'_> {
         for sub in &self.ports.streams {
             while let Some(sample) = sub
                 .receive()
-                .map_err(|source| RunError::Transport { step, source })?
+                .map_err(|source| RunError::Transport { step, cause: source })?
             {
                 let h = *sample.user_header();
-                let keep = self.record_fields
-                    && (h.step % self.scene.record.fields_every == 0 || sub.name() == "fluid/grid");
+                let keep =
+                    self.record_fields && (h.step % self.scene.record.fields_every == 0 || sub.name() == "fluid/grid");
                 if keep {
                     let data = field_bytes(&h, sample.payload());
                     drop(sample);
@@ -488,11 +473,7 @@ impl Coupling<'_> {
         let mut last_print = Instant::now();
         for step in 0..steps {
             let t0 = Instant::now();
-            let before = (
-                self.timing.fluid,
-                self.timing.particle,
-                self.timing.recording,
-            );
+            let before = (self.timing.fluid, self.timing.particle, self.timing.recording);
             let time = step as f64 * dt;
             match self.scene.run.scheme {
                 Scheme::Sequential => {
@@ -513,16 +494,11 @@ impl Coupling<'_> {
             }
             let wall = t0.elapsed().as_secs_f64();
             let solvers = match self.scene.run.scheme {
-                Scheme::Sequential => {
-                    (self.timing.fluid - before.0) + (self.timing.particle - before.1)
-                }
-                Scheme::Parallel => {
-                    (self.timing.fluid - before.0).max(self.timing.particle - before.1)
-                }
+                Scheme::Sequential => (self.timing.fluid - before.0) + (self.timing.particle - before.1),
+                Scheme::Parallel => (self.timing.fluid - before.0).max(self.timing.particle - before.1),
             };
             self.timing.coupling += (wall - solvers - (self.timing.recording - before.2)).max(0.0);
-            if self.progress && (last_print.elapsed() > Duration::from_secs(1) || step + 1 == steps)
-            {
+            if self.progress && (last_print.elapsed() > Duration::from_secs(1) || step + 1 == steps) {
                 last_print = Instant::now();
                 let rate = (step + 1) as f64 / started.elapsed().as_secs_f64();
                 let eta = (steps - step - 1) as f64 / rate;

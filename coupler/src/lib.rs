@@ -17,10 +17,7 @@ pub fn metadata(scene: &scene::Scene) -> BTreeMap<String, String> {
     BTreeMap::from([
         ("scene".to_string(), scene.to_toml()),
         ("scene_hash".to_string(), format!("{:016x}", scene.hash())),
-        (
-            "schema_version".to_string(),
-            schemas::SCHEMA_VERSION.to_string(),
-        ),
+        ("schema_version".to_string(), schemas::SCHEMA_VERSION.to_string()),
         ("git_commit".to_string(), GIT_COMMIT.to_string()),
         (
             "crate_versions".to_string(),

@@ -71,12 +71,7 @@ fn load(scene: &Option<PathBuf>) -> Result<Scene> {
 
 fn launch(scene: &Scene) -> Result<Launch> {
     let me = std::env::current_exe().context("locating the coupler executable")?;
-    let pick = |given: &Option<String>| {
-        given
-            .as_ref()
-            .map(PathBuf::from)
-            .unwrap_or_else(|| me.clone())
-    };
+    let pick = |given: &Option<String>| given.as_ref().map(PathBuf::from).unwrap_or_else(|| me.clone());
     Ok(Launch {
         fluid: pick(&scene.executables.fluid),
         particle: pick(&scene.executables.particle),
@@ -84,13 +79,7 @@ fn launch(scene: &Scene) -> Result<Launch> {
     })
 }
 
-fn serve(
-    role: Role,
-    prefix: &str,
-    scene: &PathBuf,
-    timeout: f64,
-    checkpoint_dir: Option<PathBuf>,
-) -> Result<()> {
+fn serve(role: Role, prefix: &str, scene: &PathBuf, timeout: f64, checkpoint_dir: Option<PathBuf>) -> Result<()> {
     let scene = Scene::load(scene)?;
     let threads = match role {
         Role::Fluid => scene.threads.fluid,
@@ -114,8 +103,7 @@ fn serve(
         std::fs::create_dir_all(dir)?;
         std::fs::write(dir.join(format!("{}-{step:08}.ckpt", role.name())), bytes)
     };
-    transport::serve::serve(solver.as_mut(), &opts, &mut store)
-        .with_context(|| format!("{role} solver"))?;
+    transport::serve::serve(solver.as_mut(), &opts, &mut store).with_context(|| format!("{role} solver"))?;
     Ok(())
 }
 

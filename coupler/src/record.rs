@@ -214,9 +214,7 @@ fn write_loop(
             log_time: (entry.sim_time.max(0.0) * 1e9).round() as u64,
             publish_time,
         };
-        writer
-            .write_to_known_channel(&header, &entry.data)
-            .map_err(werr)?;
+        writer.write_to_known_channel(&header, &entry.data).map_err(werr)?;
         stats.messages += 1;
         stats.bytes += entry.data.len() as u64;
         stats.write_seconds += t0.elapsed().as_secs_f64();
@@ -235,9 +233,8 @@ pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError>
     };
     let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
     let mut out = Vec::new();
-    let stream =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| rerr(&e))?;
+    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|e| rerr(&e))?;
     for m in stream {
         match m {
             Ok(m) => out.push((m.channel.topic.clone(), m.log_time, m.data.into_owned())),
@@ -256,11 +253,8 @@ pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, RecordErro
         detail: e.to_string(),
     };
     let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
-    for rec in mcap::read::LinearReader::new_with_options(
-        &bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    )
-    .map_err(|e| rerr(&e))?
+    for rec in mcap::read::LinearReader::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|e| rerr(&e))?
     {
         match rec {
             Ok(mcap::records::Record::Metadata(m)) if m.name == "bedload" => return Ok(m.metadata),

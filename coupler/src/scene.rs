@@ -17,10 +17,7 @@ pub const DEFAULT_SCENE: &str = include_str!("../../scenes/default.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     #[error("cannot read scene file {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("scene {origin}: {message}")]
     Parse { origin: String, message: String },
     #[error("scene {origin}: {error}")]
@@ -71,11 +68,16 @@ pub struct RecordParams {
     /// Record the field streams every this many steps; 1 makes the recording replayable
     /// (default 1). Control, status and bed statistics are always recorded.
     pub fields_every: u64,
+    /// Publish and record `particle/state` every this many steps (default 1).
+    pub state_every: u64,
 }
 
 impl Default for RecordParams {
     fn default() -> Self {
-        Self { fields_every: 1 }
+        Self {
+            fields_every: 1,
+            state_every: 1,
+        }
     }
 }
 
@@ -89,10 +91,7 @@ pub struct Threads {
 
 impl Default for Threads {
     fn default() -> Self {
-        Self {
-            fluid: 1,
-            particle: 1,
-        }
+        Self { fluid: 1, particle: 1 }
     }
 }
 
@@ -216,12 +215,7 @@ impl Scene {
         check::positive("run.dt", r.dt)?;
         check::int_in("run.substeps", r.substeps as i64, 1, 100_000)?;
         check::in_closed("run.timeout", r.timeout, 0.1, 86_400.0)?;
-        check::int_in(
-            "record.fields_every",
-            self.record.fields_every as i64,
-            1,
-            i64::MAX,
-        )?;
+        check::int_in("record.fields_every", self.record.fields_every as i64, 1, i64::MAX)?;
         check::int_in("threads.fluid", self.threads.fluid as i64, 1, 1024)?;
         check::int_in("threads.particle", self.threads.particle as i64, 1, 1024)?;
         if self.fluid.is_none() && self.particles.is_none() {
@@ -233,10 +227,7 @@ impl Scene {
         }
         if let Some(f) = &self.fluid {
             match f.backend {
-                FluidBackend::Prescribed => f
-                    .prescribed
-                    .validate()
-                    .map_err(|e| e.within("fluid.prescribed"))?,
+                FluidBackend::Prescribed => f.prescribed.validate().map_err(|e| e.within("fluid.prescribed"))?,
             }
         }
         let (needs, two_way_default) = match &self.particles {
@@ -280,10 +271,11 @@ impl Scene {
                 "empty without a [fluid] section",
             ));
         }
-        let two_way = self
-            .coupling
-            .two_way
-            .unwrap_or(two_way_default && self.fluid.is_some());
+        let fluid_takes_feedback = self
+            .fluid
+            .as_ref()
+            .is_some_and(|f| f.backend != FluidBackend::Prescribed);
+        let two_way = self.coupling.two_way.unwrap_or(two_way_default && fluid_takes_feedback);
         if two_way && (self.fluid.is_none() || self.particles.is_none()) {
             return Err(ParamError::new(
                 "coupling.two_way",
@@ -291,12 +283,7 @@ impl Scene {
                 "false unless both [fluid] and [particles] are present",
             ));
         }
-        if two_way
-            && matches!(
-                self.fluid.as_ref().map(|f| f.backend),
-                Some(FluidBackend::Prescribed)
-            )
-        {
+        if two_way && matches!(self.fluid.as_ref().map(|f| f.backend), Some(FluidBackend::Prescribed)) {
             return Err(ParamError::new(
                 "coupling.two_way",
                 true,
@@ -333,11 +320,9 @@ impl Scene {
     /// FNV-1a of the effective scene: service attribute, so that processes of different
     /// scenes never connect.
     pub fn hash(&self) -> u64 {
-        self.to_toml()
-            .bytes()
-            .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-                (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-            })
+        self.to_toml().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        })
     }
 }
 
@@ -359,24 +344,15 @@ mod tests {
 
     #[test]
     fn bad_scenes_name_the_key() {
-        assert!(
-            err("[run]\nsteps = 1\nbogus = 2\n[fluid]\nbackend='prescribed'")
-                .contains("unknown field `bogus`")
-        );
-        assert!(
-            err("[run]\ndt = -1.0\n[fluid]\nbackend='prescribed'")
-                .contains("invalid `run.dt` = -1")
-        );
+        assert!(err("[run]\nsteps = 1\nbogus = 2\n[fluid]\nbackend='prescribed'").contains("unknown field `bogus`"));
+        assert!(err("[run]\ndt = -1.0\n[fluid]\nbackend='prescribed'").contains("invalid `run.dt` = -1"));
         assert!(err("[run]\ndt = 'x'\n[fluid]\nbackend='prescribed'").contains("invalid type"));
         assert!(
             err("[fluid]\nbackend='prescribed'\n[fluid.prescribed]\nnodes=[1,2,2]")
                 .contains("fluid.prescribed.nodes[0]")
         );
         assert!(err("[run]\n").contains("[fluid] or a [particles]"));
-        assert!(
-            err("[fluid]\nbackend='prescribed'\n[coupling]\nfields=['phi']")
-                .contains("coupling.fields")
-        );
+        assert!(err("[fluid]\nbackend='prescribed'\n[coupling]\nfields=['phi']").contains("coupling.fields"));
         assert!(err("[fluid\n").contains("scene test"));
     }
 }

@@ -49,12 +49,7 @@ fn describe(status: std::process::ExitStatus) -> String {
 }
 
 impl Supervisor {
-    pub fn spawn(
-        &mut self,
-        role: Role,
-        exe: &PathBuf,
-        args: &[String],
-    ) -> Result<u32, SuperviseError> {
+    pub fn spawn(&mut self, role: Role, exe: &PathBuf, args: &[String]) -> Result<u32, SuperviseError> {
         let child = Command::new(exe)
             .args(args)
             .stdin(Stdio::null())
@@ -74,10 +69,7 @@ impl Supervisor {
     }
 
     pub fn pid(&self, role: Role) -> Option<u32> {
-        self.solvers
-            .iter()
-            .find(|s| s.role == role)
-            .map(|s| s.child.id())
+        self.solvers.iter().find(|s| s.role == role).map(|s| s.child.id())
     }
 
     /// An error if any solver has ended (at this point, any end is premature).
@@ -109,16 +101,11 @@ impl Supervisor {
                         }
                         break;
                     }
-                    Ok(None) if Instant::now() < deadline => {
-                        std::thread::sleep(Duration::from_millis(10))
-                    }
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
                     _ => {
                         let _ = s.child.kill();
                         let _ = s.child.wait();
-                        problems.push(format!(
-                            "{} solver did not exit within {grace:?}; killed",
-                            s.role
-                        ));
+                        problems.push(format!("{} solver did not exit within {grace:?}; killed", s.role));
                         break;
                     }
                 }

@@ -12,11 +12,7 @@ pub struct ParamError {
 }
 
 impl ParamError {
-    pub fn new(
-        key: impl Into<String>,
-        value: impl fmt::Display,
-        allowed: impl Into<String>,
-    ) -> Self {
+    pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
         Self {
             key: key.into(),
             value: value.to_string(),
@@ -33,11 +29,7 @@ impl ParamError {
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "invalid `{}` = {}: allowed {}",
-            self.key, self.value, self.allowed
-        )
+        write!(f, "invalid `{}` = {}: allowed {}", self.key, self.value, self.allowed)
     }
 }
 
@@ -86,11 +78,7 @@ pub mod check {
         if (lo..=hi).contains(&v) {
             Ok(v)
         } else {
-            Err(ParamError::new(
-                key,
-                v,
-                format!("an integer in {lo}..={hi}"),
-            ))
+            Err(ParamError::new(key, v, format!("an integer in {lo}..={hi}")))
         }
     }
 }
@@ -104,10 +92,7 @@ mod tests {
         let e = check::in_left_open("e_n", 1.5, 0.0, 1.0)
             .unwrap_err()
             .within("particles.collision");
-        assert_eq!(
-            e.to_string(),
-            "invalid `particles.collision.e_n` = 1.5: allowed (0, 1]"
-        );
+        assert_eq!(e.to_string(), "invalid `particles.collision.e_n` = 1.5: allowed (0, 1]");
         assert!(check::positive("d_p", f64::NAN).is_err());
         assert!(check::positive("d_p", 0.0).is_err());
         assert_eq!(

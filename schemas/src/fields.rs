@@ -85,12 +85,8 @@ impl FieldMask {
     }
     /// Offset (in components) of field `f` within a payload of this mask.
     pub fn offset(self, f: Field) -> Option<usize> {
-        self.contains(f).then(|| {
-            self.fields()
-                .take_while(|g| *g != f)
-                .map(Field::components)
-                .sum()
-        })
+        self.contains(f)
+            .then(|| self.fields().take_while(|g| *g != f).map(Field::components).sum())
     }
 }
 
@@ -155,11 +151,7 @@ impl<S: AsRef<[f64]>> NodeFields<S> {
                 format!("exactly {need} for {mask:?}"),
             ));
         }
-        Ok(Self {
-            mask,
-            n_nodes,
-            data,
-        })
+        Ok(Self { mask, n_nodes, data })
     }
 
     fn range(&self, f: Field, c: usize, count: usize) -> Option<std::ops::Range<usize>> {
@@ -175,8 +167,7 @@ impl<S: AsRef<[f64]>> NodeFields<S> {
 
     /// All components of field `f`, contiguous (`components * n_nodes` values).
     pub fn field(&self, f: Field) -> Option<&[f64]> {
-        self.range(f, 0, f.components())
-            .map(|r| &self.data.as_ref()[r])
+        self.range(f, 0, f.components()).map(|r| &self.data.as_ref()[r])
     }
 
     /// First non-finite value: `(field, component, node)`.

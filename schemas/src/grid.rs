@@ -48,11 +48,7 @@ impl CouplingGrid {
                 ));
             }
             if let Some(i) = w.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
-                return Err(ParamError::new(
-                    format!("w{key}[{i}]"),
-                    w[i],
-                    "a finite weight > 0",
-                ));
+                return Err(ParamError::new(format!("w{key}[{i}]"), w[i], "a finite weight > 0"));
             }
             Ok(())
         }
@@ -131,13 +127,7 @@ impl CouplingGrid {
 
     /// Flattened form for the wire: `[nx, ny, nz, lx, ly, x.., y.., z.., wx.., wy.., wz..]`.
     pub fn to_wire(&self) -> Vec<f64> {
-        let mut v = vec![
-            self.nx() as f64,
-            self.ny() as f64,
-            self.nz() as f64,
-            self.lx,
-            self.ly,
-        ];
+        let mut v = vec![self.nx() as f64, self.ny() as f64, self.nz() as f64, self.lx, self.ly];
         for a in [&self.x, &self.y, &self.z, &self.wx, &self.wy, &self.wz] {
             v.extend_from_slice(a);
         }
@@ -152,11 +142,7 @@ impl CouplingGrid {
         let (nx, ny, nz) = (v[0] as usize, v[1] as usize, v[2] as usize);
         let need = 5 + 2 * (nx + ny + nz);
         if v.len() != need {
-            return Err(ParamError::new(
-                "fluid/grid.len",
-                v.len(),
-                format!("exactly {need}"),
-            ));
+            return Err(ParamError::new("fluid/grid.len", v.len(), format!("exactly {need}")));
         }
         let mut at = 5;
         let mut take = |n: usize| {
@@ -195,9 +181,6 @@ mod tests {
         assert_eq!(CouplingGrid::from_wire(&g.to_wire()).unwrap(), g);
         let mut w = g.to_wire();
         w.pop();
-        assert_eq!(
-            CouplingGrid::from_wire(&w).unwrap_err().key,
-            "fluid/grid.len"
-        );
+        assert_eq!(CouplingGrid::from_wire(&w).unwrap_err().key, "fluid/grid.len");
     }
 }

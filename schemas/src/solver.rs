@@ -61,13 +61,7 @@ pub struct SolverError {
 }
 
 impl SolverError {
-    pub fn new(
-        step: u64,
-        quantity: impl Into<String>,
-        index: u64,
-        value: f64,
-        message: impl Into<String>,
-    ) -> Self {
+    pub fn new(step: u64, quantity: impl Into<String>, index: u64, value: f64, message: impl Into<String>) -> Self {
         Self {
             step,
             quantity: quantity.into(),
@@ -101,13 +95,7 @@ pub trait CoupledSolver {
 
     /// Advance the state from `t` to `t + dt` (one coupling step, sub-steps included), given
     /// the peer's fields.
-    fn advance(
-        &mut self,
-        step: u64,
-        t: f64,
-        dt: f64,
-        input: FieldsRef<'_>,
-    ) -> Result<Diagnostics, SolverError>;
+    fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError>;
 
     /// Write the current outputs (mask [`outputs`](Self::outputs)) into `out`.
     fn publish(&mut self, out: FieldsMut<'_>) -> Result<(), SolverError>;
@@ -116,4 +104,17 @@ pub trait CoupledSolver {
     fn checkpoint(&self) -> Vec<u8>;
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError>;
+
+    /// Length of the `particle/state` payload (0: this solver publishes none). The layout is
+    /// [`STATE_LAYOUT`]: nine arrays of `n` values, `n = state_len / 9`.
+    fn state_len(&self) -> usize {
+        0
+    }
+
+    /// Writes the `particle/state` payload (`state_len` values).
+    fn write_state(&self, _out: &mut [f64]) {}
 }
+
+/// Layout of the `particle/state` stream: x, y, z, u, v, w, ω_x, ω_y, ω_z, each an array
+/// over the particles (the header's `n_nodes` holds the particle count, `field_mask` 0).
+pub const STATE_LAYOUT: [&str; 9] = ["x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz"];

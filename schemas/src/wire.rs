@@ -7,11 +7,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// User header of every field-carrying sample (`fluid/grid`, `fluid/fields`,
 /// `particle/feedback`, `particle/state`, `bed/stats`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(
-    feature = "ipc",
-    derive(ZeroCopySend),
-    type_name("bedload::FieldHeader")
-)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("bedload::FieldHeader"))]
 #[repr(C)]
 pub struct FieldHeader {
     pub step: u64,
@@ -37,16 +33,14 @@ pub enum Command {
 
 impl Command {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [
-            Command::Init,
-            Command::Advance,
-            Command::Checkpoint,
-            Command::Stop,
-        ]
-        .into_iter()
-        .find(|c| *c as u32 == v)
+        [Command::Init, Command::Advance, Command::Checkpoint, Command::Stop]
+            .into_iter()
+            .find(|c| *c as u32 == v)
     }
 }
+
+/// [`Control::flags`] bit: publish `particle/state` after this command.
+pub const PUBLISH_STATE: u32 = 1;
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("bedload::Control"))]
@@ -57,7 +51,8 @@ pub struct Control {
     pub targets: u32,
     /// DEM sub-steps per coupling step.
     pub substeps: u32,
-    pub _pad: u32,
+    /// [`PUBLISH_STATE`]: also publish `particle/state` after this command.
+    pub flags: u32,
     /// The step being taken: from `time` to `time + dt` (Advance), or the current step.
     pub step: u64,
     /// The step number that the peer's input sample must carry for this advance (sequential:

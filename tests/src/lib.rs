@@ -1,1 +1,2 @@
-//! End-to-end tests live in tests/*.rs (see README).
+//! Multi-process end-to-end tests live in `tests/*.rs`; `src/bin/stokes_tracers.rs` is a
+//! minimal external particle solver that speaks the schema, used to show solver swapping.

@@ -30,11 +30,7 @@ impl Debug for FieldPublisher {
 }
 
 impl FieldPublisher {
-    pub fn new(
-        service: FieldService,
-        name: &'static str,
-        len: usize,
-    ) -> Result<Self, TransportError> {
+    pub fn new(service: FieldService, name: &'static str, len: usize) -> Result<Self, TransportError> {
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(len.max(1))
@@ -69,9 +65,10 @@ impl FieldPublisher {
         self.publisher
             .update_connections()
             .map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
-        let sample = self.publisher.loan_slice_uninit(self.len).map_err(|e| {
-            TransportError::ipc(format!("loan {} ({} values)", self.name, self.len), e)
-        })?;
+        let sample = self
+            .publisher
+            .loan_slice_uninit(self.len)
+            .map_err(|e| TransportError::ipc(format!("loan {} ({} values)", self.name, self.len), e))?;
         let mut sample = sample.write_from_fn(|_| 0.0);
         *sample.user_header_mut() = header;
         if let Err(e) = fill(sample.payload_mut()) {
@@ -105,10 +102,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Debug for MessagePublisher<T> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> MessagePublisher<T> {
-    pub fn new(
-        service: PortFactory<Svc, T, ()>,
-        name: impl Into<String>,
-    ) -> Result<Self, TransportError> {
+    pub fn new(service: PortFactory<Svc, T, ()>, name: impl Into<String>) -> Result<Self, TransportError> {
         let name = name.into();
         let publisher = service
             .publisher_builder()
@@ -161,10 +155,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Debug for MessageSubscriber<T> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> MessageSubscriber<T> {
-    pub fn new(
-        service: &PortFactory<Svc, T, ()>,
-        name: impl Into<String>,
-    ) -> Result<Self, TransportError> {
+    pub fn new(service: &PortFactory<Svc, T, ()>, name: impl Into<String>) -> Result<Self, TransportError> {
         let name = name.into();
         let subscriber = service
             .subscriber_builder()

@@ -6,13 +6,11 @@
 //! both n), so the solver never guesses.
 
 use crate::TransportError;
-use crate::ports::{
-    FieldPublisher, FieldSubscriber, MessagePublisher, MessageSubscriber, check_header,
-};
+use crate::ports::{FieldPublisher, FieldSubscriber, MessagePublisher, MessageSubscriber, check_header};
 use crate::services::{Endpoint, RunPrefix, Stream, Wake};
 use crate::wait::{Waiter, Waker};
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
-use schemas::wire::{Command, Control, FieldHeader, Status, StatusKind, text};
+use schemas::wire::{Command, Control, FieldHeader, PUBLISH_STATE, Status, StatusKind, text};
 use schemas::{CouplingGrid, FieldsMut, FieldsRef, NodeFields};
 use std::time::{Duration, Instant};
 
@@ -58,7 +56,10 @@ struct Shell<'a> {
     wake_peer: Option<Waker>,
     input: Option<FieldSubscriber>,
     grid_in: Option<FieldSubscriber>,
+    /// Kept alive for the whole run: a dropped publisher takes its undelivered samples along.
+    grid_out: Option<FieldPublisher>,
     output: Option<FieldPublisher>,
+    state: Option<FieldPublisher>,
 }
 
 /// Joins the run, reports ready, and serves commands until `Stop`. `on_checkpoint` stores a
@@ -106,7 +107,9 @@ pub fn serve(
         wake_peer,
         input,
         grid_in,
+        grid_out: None,
         output: None,
+        state: None,
     };
     shell.report(StatusKind::Ready, 0, 0.0, Diagnostics::default())?;
     shell.run(on_checkpoint)
@@ -126,13 +129,7 @@ impl Shell<'_> {
         Ok(())
     }
 
-    fn report(
-        &self,
-        kind: StatusKind,
-        step: u64,
-        seconds: f64,
-        d: Diagnostics,
-    ) -> Result<(), TransportError> {
+    fn report(&self, kind: StatusKind, step: u64, seconds: f64, d: Diagnostics) -> Result<(), TransportError> {
         let status = Status {
             kind: kind as u32,
             role: self.role as u32,
@@ -157,10 +154,7 @@ impl Shell<'_> {
             ..Status::default()
         };
         // Best effort: the error itself is returned to the caller either way.
-        let _ = self
-            .status
-            .send(status)
-            .and_then(|_| self.wake_coupler.wake());
+        let _ = self.status.send(status).and_then(|_| self.wake_coupler.wake());
     }
 
     fn solver_error(&self, e: SolverError) -> TransportError {
@@ -179,7 +173,9 @@ impl Shell<'_> {
             let me = 1u32 << (self.role as u32);
             let ctl = self.waiter.until(
                 "a control command",
-                self.opts.timeout,
+                // The coupler owns the step timeouts (it waits on the slower peer meanwhile);
+                // this only guards against a coupler that hangs. Its death is seen at once.
+                self.opts.timeout * 4,
                 || {
                     while let Some(c) = self.control.receive()? {
                         if c.targets & me != 0 {
@@ -190,11 +186,10 @@ impl Shell<'_> {
                 },
                 || self.check_alive(),
             )?;
-            let command = Command::from_u32(ctl.command).ok_or_else(|| {
-                TransportError::protocol(format!("unknown control command {}", ctl.command))
-            })?;
+            let command = Command::from_u32(ctl.command)
+                .ok_or_else(|| TransportError::protocol(format!("unknown control command {}", ctl.command)))?;
             match command {
-                Command::Init => self.init()?,
+                Command::Init => self.init(&ctl)?,
                 Command::Advance => self.advance(&ctl)?,
                 Command::Checkpoint => {
                     let bytes = self.solver.checkpoint();
@@ -218,15 +213,13 @@ impl Shell<'_> {
     }
 
     /// Grid exchange and the step-0 outputs.
-    fn init(&mut self) -> Result<(), TransportError> {
+    fn init(&mut self, ctl: &Control) -> Result<(), TransportError> {
         match self.role {
             Role::Fluid => {
                 let wire = self
                     .solver
                     .grid()
-                    .ok_or_else(|| {
-                        TransportError::protocol("the fluid solver has no coupling grid")
-                    })?
+                    .ok_or_else(|| TransportError::protocol("the fluid solver has no coupling grid"))?
                     .to_wire();
                 let publisher = FieldPublisher::new(
                     self.endpoint.field_service(Stream::FluidGrid)?,
@@ -243,6 +236,7 @@ impl Shell<'_> {
                         Ok::<(), ()>(())
                     })?
                     .expect("infallible fill");
+                self.grid_out = Some(publisher);
             }
             Role::Particle => {
                 if let Some(grid_in) = &self.grid_in {
@@ -255,9 +249,7 @@ impl Shell<'_> {
                     check_header(grid_in.name(), &sample)?;
                     let grid = CouplingGrid::from_wire(sample.payload())
                         .map_err(|e| TransportError::protocol(format!("fluid/grid: {e}")))?;
-                    self.solver
-                        .set_grid(grid)
-                        .map_err(|e| self.solver_error(e))?;
+                    self.solver.set_grid(grid).map_err(|e| self.solver_error(e))?;
                 }
             }
         }
@@ -267,10 +259,7 @@ impl Shell<'_> {
                 .solver
                 .grid()
                 .ok_or_else(|| {
-                    TransportError::protocol(format!(
-                        "{} solver publishes fields but has no grid",
-                        self.role
-                    ))
+                    TransportError::protocol(format!("{} solver publishes fields but has no grid", self.role))
                 })?
                 .n_nodes();
             let stream = output_stream(self.role);
@@ -280,11 +269,33 @@ impl Shell<'_> {
                 outputs.components() * n,
             )?);
         }
-        self.publish(0, 0.0)?;
+        let n_state = self.solver.state_len();
+        if n_state > 0 {
+            let s = Stream::ParticleState;
+            self.state = Some(FieldPublisher::new(self.endpoint.field_service(s)?, s.name(), n_state)?);
+        }
+        self.publish(0, 0.0, ctl.flags)?;
         self.report(StatusKind::Done, 0, 0.0, Diagnostics::default())
     }
 
-    fn publish(&mut self, step: u64, time: f64) -> Result<(), TransportError> {
+    fn publish(&mut self, step: u64, time: f64, flags: u32) -> Result<(), TransportError> {
+        if let (Some(state), true) = (&self.state, flags & PUBLISH_STATE != 0) {
+            let n = state.len() / schemas::solver::STATE_LAYOUT.len();
+            let header = FieldHeader {
+                step,
+                time,
+                schema_version: schemas::SCHEMA_VERSION,
+                field_mask: 0,
+                n_nodes: n as u64,
+            };
+            let solver = &*self.solver;
+            state
+                .send_with(header, |p| {
+                    solver.write_state(p);
+                    Ok::<(), ()>(())
+                })?
+                .expect("infallible fill");
+        }
         let Some(output) = &self.output else {
             return Ok(());
         };
@@ -298,13 +309,7 @@ impl Shell<'_> {
             n_nodes: n_nodes as u64,
         };
         let solver = &mut *self.solver;
-        let result = output.send_with(header, |p| {
-            solver.publish(FieldsMut {
-                mask,
-                n_nodes,
-                data: p,
-            })
-        })?;
+        let result = output.send_with(header, |p| solver.publish(FieldsMut { mask, n_nodes, data: p }))?;
         result.map_err(|e| self.solver_error(e))?;
         if let Some(w) = &self.wake_peer {
             w.wake()?;
@@ -357,19 +362,13 @@ impl Shell<'_> {
                         schemas::FieldMask(h.field_mask)
                     )));
                 }
-                let view = FieldsRef::wrap(
-                    schemas::FieldMask(h.field_mask),
-                    h.n_nodes as usize,
-                    sample.payload(),
-                )
-                .map_err(|e| {
-                    TransportError::protocol(format!("{} step {want}: {e}", input.name()))
-                })?;
+                let view = FieldsRef::wrap(schemas::FieldMask(h.field_mask), h.n_nodes as usize, sample.payload())
+                    .map_err(|e| TransportError::protocol(format!("{} step {want}: {e}", input.name())))?;
                 self.solver.advance(ctl.step, ctl.time, ctl.dt, view)
             }
         };
         let diagnostics = diagnostics.map_err(|e| self.solver_error(e))?;
-        self.publish(ctl.step + 1, ctl.time + ctl.dt)?;
+        self.publish(ctl.step + 1, ctl.time + ctl.dt, ctl.flags)?;
         self.report(
             StatusKind::Done,
             ctl.step + 1,

@@ -26,19 +26,12 @@ impl RunPrefix {
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos())
             .unwrap_or(0);
-        RunPrefix(format!(
-            "bl{}x{:x}_",
-            std::process::id(),
-            nanos & 0xffff_ffff_ffff
-        ))
+        RunPrefix(format!("bl{}x{:x}_", std::process::id(), nanos & 0xffff_ffff_ffff))
     }
 
     /// Accepts a prefix given on a command line: ASCII letters, digits and `_` only.
     pub fn parse(s: &str) -> Result<Self, TransportError> {
-        if s.is_empty()
-            || s.len() > 64
-            || !s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
-        {
+        if s.is_empty() || s.len() > 64 || !s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
             return Err(TransportError::protocol(format!(
                 "run prefix `{s}`: allowed 1–64 of [A-Za-z0-9_]"
             )));
@@ -52,8 +45,8 @@ impl RunPrefix {
 
     fn config(&self) -> Result<Config, TransportError> {
         let mut config = Config::default();
-        config.global.prefix = FileName::new(self.0.as_bytes())
-            .map_err(|e| TransportError::ipc("run prefix as file name", e))?;
+        config.global.prefix =
+            FileName::new(self.0.as_bytes()).map_err(|e| TransportError::ipc("run prefix as file name", e))?;
         Ok(config)
     }
 }
@@ -131,9 +124,7 @@ pub struct Endpoint {
 
 impl std::fmt::Debug for Endpoint {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Endpoint")
-            .field("prefix", &self.prefix)
-            .finish()
+        f.debug_struct("Endpoint").field("prefix", &self.prefix).finish()
     }
 }
 
@@ -143,11 +134,7 @@ const KEY_SCENE: &str = "bedload.scene_hash";
 impl Endpoint {
     /// Joins (or, for the coupler, creates) the run `prefix`. `scene_hash` is checked against
     /// the services' attributes: a process from another build or scene fails to connect.
-    pub fn join(
-        prefix: &RunPrefix,
-        node_name: &str,
-        scene_hash: u64,
-    ) -> Result<Self, TransportError> {
+    pub fn join(prefix: &RunPrefix, node_name: &str, scene_hash: u64) -> Result<Self, TransportError> {
         let config = prefix.config()?;
         let name = NodeName::new(node_name).map_err(|e| TransportError::ipc("node name", e))?;
         let node = NodeBuilder::new()
@@ -159,10 +146,7 @@ impl Endpoint {
         Ok(Self {
             node,
             prefix: prefix.clone(),
-            attributes: (
-                schemas::SCHEMA_VERSION.to_string(),
-                format!("{scene_hash:016x}"),
-            ),
+            attributes: (schemas::SCHEMA_VERSION.to_string(), format!("{scene_hash:016x}")),
         })
     }
 
@@ -182,10 +166,8 @@ impl Endpoint {
     fn verifier(&self) -> Result<AttributeVerifier, TransportError> {
         let kv = |k: &str, v: &str| -> Result<(AttributeKey, AttributeValue), TransportError> {
             Ok((
-                k.try_into()
-                    .map_err(|e| TransportError::ipc("attribute key", e))?,
-                v.try_into()
-                    .map_err(|e| TransportError::ipc("attribute value", e))?,
+                k.try_into().map_err(|e| TransportError::ipc("attribute key", e))?,
+                v.try_into().map_err(|e| TransportError::ipc("attribute value", e))?,
             ))
         };
         let (k1, v1) = kv(KEY_SCHEMA, &self.attributes.0)?;
