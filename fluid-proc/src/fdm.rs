@@ -27,11 +27,7 @@ struct Eig1d {
 }
 
 impl Eig1d {
-    fn new(
-        axis: &Axis,
-        gll: &crate::gll::Gll,
-        dirichlet: [bool; 2],
-    ) -> Result<Self, faer::linalg::evd::EvdError> {
+    fn new(axis: &Axis, gll: &crate::gll::Gll, dirichlet: [bool; 2]) -> Result<Self, faer::linalg::evd::EvdError> {
         let n = axis.n();
         let np = gll.np();
         let mut k = vec![0.0; n * n];
@@ -82,7 +78,7 @@ pub struct Fdm {
 }
 
 /// An eigen decomposition failed to converge (only possible for a degenerate mesh).
-#[derive(Debug, Clone, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("fast diagonalisation: 1-D eigenproblem of axis {axis} did not converge")]
 pub struct FdmError {
     pub axis: usize,
@@ -94,15 +90,9 @@ fn gemm(dst: MatMut<'_, f64>, lhs: MatRef<'_, f64>, rhs: MatRef<'_, f64>, par: P
 
 impl Fdm {
     pub fn new(mesh: &BoxMesh, z: ZDirichlet, threads: usize) -> Result<Self, FdmError> {
-        let eig = |d: usize, bc: [bool; 2]| {
-            Eig1d::new(&mesh.axes[d], &mesh.gll, bc).map_err(|_| FdmError { axis: d })
-        };
+        let eig = |d: usize, bc: [bool; 2]| Eig1d::new(&mesh.axes[d], &mesh.gll, bc).map_err(|_| FdmError { axis: d });
         let ez = eig(2, z)?;
-        let par = if threads > 1 {
-            Par::rayon(threads)
-        } else {
-            Par::Seq
-        };
+        let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
         Ok(Self {
             dims: mesh.dims(),
             mz: ez.lam.len(),
@@ -146,21 +136,18 @@ impl Fdm {
         );
         // 4. divide by the eigenvalues of the 3-D operator.
         let (lx, ly, lz) = (&self.ex.lam, &self.ey.lam, &self.ez.lam);
-        tmp[..nx * ny * mz]
-            .par_chunks_mut(nx)
-            .enumerate()
-            .for_each(|(row, r)| {
-                let (j, k) = (row % ny, row / ny);
-                for (i, v) in r.iter_mut().enumerate() {
-                    let d = h1 * (lx[i] + ly[j] + lz[k]) + h0;
-                    // the null mode (d = 0 only for h0 = 0 and the constant) is set to zero
-                    *v = if d.abs() > 1e-13 * h1.abs().max(h0.abs()) {
-                        *v / d
-                    } else {
-                        0.0
-                    };
-                }
-            });
+        tmp[..nx * ny * mz].par_chunks_mut(nx).enumerate().for_each(|(row, r)| {
+            let (j, k) = (row % ny, row / ny);
+            for (i, v) in r.iter_mut().enumerate() {
+                let d = h1 * (lx[i] + ly[j] + lz[k]) + h0;
+                // the null mode (d = 0 only for h0 = 0 and the constant) is set to zero
+                *v = if d.abs() > 1e-13 * h1.abs().max(h0.abs()) {
+                    *v / d
+                } else {
+                    0.0
+                };
+            }
+        });
         // 5. back: times Szᵀ, Syᵀ per plane, Sx.
         gemm(
             MatMut::from_column_major_slice_mut(f, nx * ny, nz),
@@ -210,8 +197,7 @@ mod tests {
             let fdm = Fdm::new(&mesh, bc, 1).unwrap();
             let nz = mesh.dims()[2];
             let nxy = n / nz;
-            let mut u =
-                mesh.sample(|x, y, z| (x * 2.0).sin() + (y * 3.1).cos() * z + z * z * x.cos());
+            let mut u = mesh.sample(|x, y, z| (x * 2.0).sin() + (y * 3.1).cos() * z + z * z * x.cos());
             for p in 0..nxy {
                 if bc[0] {
                     u[p] = 0.0;
@@ -231,11 +217,7 @@ mod tests {
                 let mean = mesh.integrate(&out) / mesh.volume();
                 out.iter_mut().for_each(|v| *v -= mean);
             }
-            let err = out
-                .iter()
-                .zip(&u)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = out.iter().zip(&u).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-10, "bc {bc:?} h0 {h0}: {err}");
         }
     }

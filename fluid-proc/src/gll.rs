@@ -90,12 +90,7 @@ impl Gll {
 /// Barycentric weights λ_j = 1 / Π_{k≠j} (x_j − x_k).
 fn barycentric_weights(x: &[f64]) -> Vec<f64> {
     (0..x.len())
-        .map(|j| {
-            1.0 / (0..x.len())
-                .filter(|&k| k != j)
-                .map(|k| x[j] - x[k])
-                .product::<f64>()
-        })
+        .map(|j| 1.0 / (0..x.len()).filter(|&k| k != j).map(|k| x[j] - x[k]).product::<f64>())
         .collect()
 }
 
@@ -176,27 +171,14 @@ mod tests {
         for n in ORDER_MIN..=ORDER_MAX {
             let g = Gll::new(n);
             for p in 0..2 * n {
-                let q: f64 = g
-                    .nodes
-                    .iter()
-                    .zip(&g.weights)
-                    .map(|(x, w)| w * x.powi(p as i32))
-                    .sum();
-                let exact = if p % 2 == 1 {
-                    0.0
-                } else {
-                    2.0 / (p as f64 + 1.0)
-                };
+                let q: f64 = g.nodes.iter().zip(&g.weights).map(|(x, w)| w * x.powi(p as i32)).sum();
+                let exact = if p % 2 == 1 { 0.0 } else { 2.0 / (p as f64 + 1.0) };
                 assert!((q - exact).abs() < 1e-14, "GLL N={n} p={p}: {q} vs {exact}");
             }
             let (x, w) = gauss_legendre(n);
             for p in 0..2 * n {
                 let q: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(p as i32)).sum();
-                let exact = if p % 2 == 1 {
-                    0.0
-                } else {
-                    2.0 / (p as f64 + 1.0)
-                };
+                let exact = if p % 2 == 1 { 0.0 } else { 2.0 / (p as f64 + 1.0) };
                 assert!((q - exact).abs() < 1e-14, "GL m={n} p={p}: {q} vs {exact}");
             }
         }
@@ -211,18 +193,13 @@ mod tests {
             let np = n + 1;
             for p in 0..=n {
                 for a in 0..np {
-                    let du: f64 = (0..np)
-                        .map(|b| g.d[a * np + b] * g.nodes[b].powi(p as i32))
-                        .sum();
+                    let du: f64 = (0..np).map(|b| g.d[a * np + b] * g.nodes[b].powi(p as i32)).sum();
                     let exact = if p == 0 {
                         0.0
                     } else {
                         p as f64 * g.nodes[a].powi(p as i32 - 1)
                     };
-                    assert!(
-                        (du - exact).abs() < 1e-11,
-                        "N={n} p={p} a={a}: {du} vs {exact}"
-                    );
+                    assert!((du - exact).abs() < 1e-11, "N={n} p={p} a={a}: {du} vs {exact}");
                 }
             }
         }

@@ -1,7 +1,21 @@
 //! bedload's spectral-element fluid solver: the volume-filtered Navier–Stokes equations
 //! (eqs. 42–43 of Guan et al. 2021; PHYSICS.md, "Fluid") on a box periodic in x and y.
 
+pub mod bdf;
+pub mod cases;
+pub mod dealias;
+pub mod error;
 pub mod fdm;
 pub mod gll;
+pub mod init;
 pub mod mesh;
 pub mod ops;
+pub mod params;
+pub mod pcg;
+pub mod prescribed;
+pub mod reference;
+pub mod solver;
+
+pub use error::FluidError;
+pub use params::{FluidConfig, FluidParams};
+pub use solver::{Coupling, FluidSolver, StepStats};

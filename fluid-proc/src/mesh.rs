@@ -28,11 +28,7 @@ impl Axis {
     pub fn new(gll: &Gll, bounds: Vec<f64>, periodic: bool) -> Self {
         let n_el = bounds.len() - 1;
         let order = gll.order;
-        let n = if periodic {
-            n_el * order
-        } else {
-            n_el * order + 1
-        };
+        let n = if periodic { n_el * order } else { n_el * order + 1 };
         let mut nodes = vec![0.0; n];
         let mut weights = vec![0.0; n];
         for e in 0..n_el {
@@ -177,11 +173,7 @@ impl BoxMesh {
     pub fn coords(&self, p: usize) -> [f64; 3] {
         let [nx, ny, _] = self.dims();
         let (i, j, k) = (p % nx, (p / nx) % ny, p / (nx * ny));
-        [
-            self.axes[0].nodes[i],
-            self.axes[1].nodes[j],
-            self.axes[2].nodes[k],
-        ]
+        [self.axes[0].nodes[i], self.axes[1].nodes[j], self.axes[2].nodes[k]]
     }
 
     /// A field sampled from `f(x, y, z)` at the nodes.
@@ -202,11 +194,7 @@ impl BoxMesh {
             let mut sk = 0.0;
             for j in 0..ny {
                 let row = &f[nx * (j + ny * k)..nx * (j + 1 + ny * k)];
-                let sj: f64 = row
-                    .iter()
-                    .zip(&self.axes[0].weights)
-                    .map(|(f, w)| f * w)
-                    .sum();
+                let sj: f64 = row.iter().zip(&self.axes[0].weights).map(|(f, w)| f * w).sum();
                 sk += sj * self.axes[1].weights[j];
             }
             s += sk * self.axes[2].weights[k];
@@ -240,9 +228,7 @@ mod tests {
         let m = BoxMesh::new(5, 2.0, 1.5, 3, 2, geometric_bounds(0.0, 1.3, 4, 1.4));
         let g = m.coupling_grid();
         assert_eq!((g.nx(), g.ny(), g.nz()), (15, 10, 21));
-        let f = |x: f64, y: f64, z: f64| {
-            (1.0 + (std::f64::consts::PI * x).cos()) * (2.0 + y * 0.0) * z.powi(9)
-        };
+        let f = |x: f64, y: f64, z: f64| (1.0 + (std::f64::consts::PI * x).cos()) * (2.0 + y * 0.0) * z.powi(9);
         let mut s = 0.0;
         for k in 0..g.nz() {
             for j in 0..g.ny() {
@@ -257,24 +243,15 @@ mod tests {
         let cos_part: f64 = (0..g.nx())
             .map(|i| g.wx[i] * (std::f64::consts::PI * g.x[i]).cos())
             .sum();
-        assert!(
-            cos_part.abs() < 1e-6,
-            "GLL quadrature of a period of cos: {cos_part}"
-        );
+        assert!(cos_part.abs() < 1e-6, "GLL quadrature of a period of cos: {cos_part}");
         assert!(((s - exact) / exact).abs() < 1e-6);
-        assert!(
-            (m.integrate(&m.sample(|_, _, z| z.powi(9))) - 2.0 * 1.5 * 1.3f64.powi(10) / 10.0)
-                .abs()
-                < 1e-12
-        );
+        assert!((m.integrate(&m.sample(|_, _, z| z.powi(9))) - 2.0 * 1.5 * 1.3f64.powi(10) / 10.0).abs() < 1e-12);
         assert!((m.volume() - g.volume()).abs() < 1e-14);
     }
 
     #[test]
     fn geometric_bounds_refine_towards_the_bed() {
         let b = geometric_bounds(0.0, 1.0, 3, 2.0);
-        assert!(
-            (b[1] - 1.0 / 7.0).abs() < 1e-15 && (b[2] - 3.0 / 7.0).abs() < 1e-15 && b[3] == 1.0
-        );
+        assert!((b[1] - 1.0 / 7.0).abs() < 1e-15 && (b[2] - 3.0 / 7.0).abs() < 1e-15 && b[3] == 1.0);
     }
 }

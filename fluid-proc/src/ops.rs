@@ -66,16 +66,10 @@ impl Ops {
             for b in 0..np {
                 wd[a * np + b] = g.weights[a] * g.d[a * np + b];
                 wdt[a * np + b] = g.d[b * np + a] * g.weights[b];
-                k[a * np + b] = (0..np)
-                    .map(|c| g.d[c * np + a] * g.weights[c] * g.d[c * np + b])
-                    .sum();
+                k[a * np + b] = (0..np).map(|c| g.d[c * np + a] * g.weights[c] * g.d[c * np + b]).sum();
             }
         }
-        let inv_half_h = std::array::from_fn(|d| {
-            (0..mesh.axes[d].n_el)
-                .map(|e| 2.0 / mesh.axes[d].h(e))
-                .collect()
-        });
+        let inv_half_h = std::array::from_fn(|d| (0..mesh.axes[d].n_el).map(|e| 2.0 / mesh.axes[d].h(e)).collect());
         let ones = std::array::from_fn(|d| vec![1.0; mesh.axes[d].n_el]);
         Self {
             mesh,
@@ -101,38 +95,28 @@ impl Ops {
         let np = self.mesh.gll.np();
         debug_assert_eq!(f.len(), nx * ny * nz);
         match ax {
-            0 => out
-                .par_chunks_mut(nx)
-                .zip(f.par_chunks(nx))
-                .for_each(|(o, fr)| {
-                    o.fill(0.0);
-                    for e in 0..axis.n_el {
-                        let s = scale[e];
-                        let base = e * axis.order;
-                        for a in 0..np {
-                            let row = &m[a * np..(a + 1) * np];
-                            let mut acc = 0.0;
-                            for b in 0..np {
-                                acc += row[b] * fr[(base + b) % nx];
-                            }
-                            o[(base + a) % nx] += s * acc;
+            0 => out.par_chunks_mut(nx).zip(f.par_chunks(nx)).for_each(|(o, fr)| {
+                o.fill(0.0);
+                for e in 0..axis.n_el {
+                    let s = scale[e];
+                    let base = e * axis.order;
+                    for a in 0..np {
+                        let row = &m[a * np..(a + 1) * np];
+                        let mut acc = 0.0;
+                        for b in 0..np {
+                            acc += row[b] * fr[(base + b) % nx];
                         }
+                        o[(base + a) % nx] += s * acc;
                     }
-                }),
+                }
+            }),
             _ => {
                 // inner: contiguous length of one "line point"; lines along ax at stride inner.
-                let (inner, n_axis, outer) = if ax == 1 {
-                    (nx, ny, nz)
-                } else {
-                    (nx * ny, nz, 1)
-                };
+                let (inner, n_axis, outer) = if ax == 1 { (nx, ny, nz) } else { (nx * ny, nz, 1) };
                 let chunk = if ax == 1 {
                     inner
                 } else {
-                    inner
-                        .div_ceil(4 * rayon::current_num_threads())
-                        .max(64)
-                        .min(inner)
+                    inner.div_ceil(4 * rayon::current_num_threads()).max(64).min(inner)
                 };
                 let n_chunks = inner.div_ceil(chunk);
                 let ptr = SyncPtr(out.as_mut_ptr());
@@ -155,8 +139,8 @@ impl Ops {
                             let dst = line(axis.global(e, a));
                             for b in 0..np {
                                 let c = s * m[a * np + b];
-                                let src = &f[off + axis.global(e, b) * inner + p0
-                                    ..off + axis.global(e, b) * inner + p1];
+                                let src =
+                                    &f[off + axis.global(e, b) * inner + p0..off + axis.global(e, b) * inner + p1];
                                 for (d, x) in dst.iter_mut().zip(src) {
                                     *d += c * x;
                                 }
@@ -187,21 +171,12 @@ impl Ops {
         let w = &self.mesh.axes;
         f.par_chunks_mut(nx).enumerate().for_each(|(row, r)| {
             let (j, k) = (row % ny, row / ny);
-            let wyz = if skip == Some(1) {
-                1.0
-            } else {
-                w[1].weights[j]
-            } * if skip == Some(2) {
-                1.0
-            } else {
-                w[2].weights[k]
-            };
+            let wyz = if skip == Some(1) { 1.0 } else { w[1].weights[j] }
+                * if skip == Some(2) { 1.0 } else { w[2].weights[k] };
             if skip == Some(0) {
                 r.iter_mut().for_each(|v| *v *= wyz);
             } else {
-                r.iter_mut()
-                    .zip(&w[0].weights)
-                    .for_each(|(v, wx)| *v *= wx * wyz);
+                r.iter_mut().zip(&w[0].weights).for_each(|(v, wx)| *v *= wx * wyz);
             }
         });
     }
@@ -225,9 +200,7 @@ impl Ops {
         self.deriv(0, &u[0], out);
         for d in 1..3 {
             self.deriv(d, &u[d], tmp);
-            out.par_iter_mut()
-                .zip(tmp.par_iter())
-                .for_each(|(o, t)| *o += t);
+            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += t);
         }
     }
 
@@ -237,10 +210,7 @@ impl Ops {
         for (c, a, b) in [(0, 1, 2), (1, 2, 0), (2, 0, 1)] {
             self.deriv(a, &u[b], &mut out[c]);
             self.deriv(b, &u[a], tmp);
-            out[c]
-                .par_iter_mut()
-                .zip(tmp.par_iter())
-                .for_each(|(o, t)| *o -= t);
+            out[c].par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o -= t);
         }
     }
 
@@ -251,16 +221,12 @@ impl Ops {
         for d in 0..3 {
             self.apply(Op1d::Stiffness, d, f, tmp);
             self.mul_mass(tmp, Some(d));
-            out.par_iter_mut()
-                .zip(tmp.par_iter())
-                .for_each(|(o, t)| *o += h1 * t);
+            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += h1 * t);
         }
         if h0 != 0.0 {
             tmp.copy_from_slice(f);
             self.mul_mass(tmp, None);
-            out.par_iter_mut()
-                .zip(tmp.par_iter())
-                .for_each(|(o, t)| *o += h0 * t);
+            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += h0 * t);
         }
     }
 
@@ -271,9 +237,7 @@ impl Ops {
         for d in 0..3 {
             self.apply(Op1d::WeightedDerivT, d, &v[d], tmp);
             self.mul_mass(tmp, Some(d));
-            out.par_iter_mut()
-                .zip(tmp.par_iter())
-                .for_each(|(o, t)| *o += t);
+            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += t);
         }
     }
 
@@ -312,14 +276,7 @@ mod tests {
     use std::f64::consts::PI;
 
     fn ops(n: usize) -> Ops {
-        Ops::new(BoxMesh::new(
-            n,
-            2.0 * PI,
-            2.0,
-            3,
-            2,
-            geometric_bounds(0.0, 1.5, 3, 1.3),
-        ))
+        Ops::new(BoxMesh::new(n, 2.0 * PI, 2.0, 3, 2, geometric_bounds(0.0, 1.5, 3, 1.3)))
     }
 
     /// Derivatives of a field polynomial of degree ≤ N per element in z and periodic
@@ -327,9 +284,7 @@ mod tests {
     #[test]
     fn derivatives_match_exact_values() {
         let o = ops(12);
-        let f = o
-            .mesh
-            .sample(|x, y, z| x.sin() * (PI * y).cos() * z.powi(3));
+        let f = o.mesh.sample(|x, y, z| x.sin() * (PI * y).cos() * z.powi(3));
         let mut out = vec![0.0; o.n()];
         for (d, exact) in [
             (
@@ -348,11 +303,7 @@ mod tests {
         ] {
             o.deriv(d, &f, &mut out);
             let ex = o.mesh.sample(exact);
-            let err = out
-                .iter()
-                .zip(&ex)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = out.iter().zip(&ex).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-7, "axis {d}: {err}");
         }
     }
@@ -364,9 +315,7 @@ mod tests {
     fn stiffness_and_weak_operators_are_consistent() {
         let o = ops(6);
         let n = o.n();
-        let q = o
-            .mesh
-            .sample(|x, y, z| (x + 0.3).sin() * (2.0 * y).cos() + z * z);
+        let q = o.mesh.sample(|x, y, z| (x + 0.3).sin() * (2.0 * y).cos() + z * z);
         let f = o
             .mesh
             .sample(|x, y, z| (x + 1.0).cos() * (2.0 * y).cos() * (1.0 + z.powi(3)));

@@ -1,0 +1,273 @@
+//! The verification cases of VALIDATION.md ("Fluid (SEM)"), as functions returning measured
+//! numbers; `verify` and the tests compare them with the references.
+
+use crate::error::FluidError;
+use crate::params::{FluidParams, Forcing, Initial, WallBc};
+use crate::reference;
+use crate::solver::{Coupling, FluidSolver, Vec3};
+use std::f64::consts::PI;
+
+fn solver(p: FluidParams) -> Result<FluidSolver, FluidError> {
+    FluidSolver::new(p.validate()?)
+}
+
+/// Max nodal |a − b| over the components given.
+fn max_err(a: &Vec3, b: &Vec3, comps: usize) -> f64 {
+    (0..comps)
+        .map(|c| a[c].iter().zip(&b[c]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max)
+}
+
+/// Least-squares slope of log(err) against log(h).
+pub fn fitted_slope(h: &[f64], err: &[f64]) -> f64 {
+    let x: Vec<f64> = h.iter().map(|v| v.ln()).collect();
+    let y: Vec<f64> = err.iter().map(|v| v.ln()).collect();
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxy: f64 = x.iter().zip(&y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
+    sxy / sxx
+}
+
+/// Laminar channel driven by G = 1 from rest to the steady state: max |u − u_exact| /
+/// max u_exact. `top` = no_slip (closed) or free_slip (open channel); z elements stretched.
+pub fn laminar_channel(order: usize, top: WallBc, steps: usize) -> Result<f64, FluidError> {
+    let p = FluidParams {
+        re_tau: 1.0,
+        lx: 2.0,
+        ly: 1.0,
+        z0: 0.0,
+        z1: 1.0,
+        ex: 2,
+        ey: 1,
+        ez: 3,
+        order,
+        z_stretch: 1.5,
+        bottom: WallBc::NoSlip,
+        top,
+        bdf_order: 2,
+        forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
+        initial: Initial::Rest,
+        ..Default::default()
+    };
+    let mut s = solver(p)?;
+    let cfg = s.cfg.clone();
+    for _ in 0..steps {
+        s.advance(0.05, None)?;
+    }
+    let exact = s.ops.mesh.sample(|_, _, z| crate::init::laminar_u(&cfg, z));
+    let umax = exact.iter().cloned().fold(0.0, f64::max);
+    let u = &s.state.u;
+    let err = (0..s.n())
+        .map(|q| (u[0][q] - exact[q]).abs().max(u[1][q].abs()).max(u[2][q].abs()))
+        .fold(0.0, f64::max);
+    Ok(err / umax)
+}
+
+/// A 2-D periodic flow in x–y, uniform in z between free-slip walls.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Flow2d {
+    /// Taylor–Green, u = −cos x sin y F, v = sin x cos y F, F = e^{−2νt}, ν = 1/20.
+    TaylorGreen,
+    /// Walsh's eddies with translation (Nek5000 eddy_uv): ν = 1/20, u0 = 1, v0 = 0.3.
+    Eddy,
+}
+
+impl Flow2d {
+    pub fn nu(self) -> f64 {
+        0.05
+    }
+    pub fn exact(self, x: f64, y: f64, t: f64) -> [f64; 2] {
+        match self {
+            Flow2d::TaylorGreen => {
+                let f = (-2.0 * self.nu() * t).exp();
+                [-x.cos() * y.sin() * f, x.sin() * y.cos() * f]
+            }
+            Flow2d::Eddy => reference::eddy_uv(x, y, t),
+        }
+    }
+}
+
+/// Max velocity error at `t_end` of a 2-D flow on E × E × 1 elements of order N with BDFk
+/// and step dt.
+pub fn flow2d_error(
+    flow: Flow2d,
+    order: usize,
+    el: usize,
+    bdf: usize,
+    dt: f64,
+    t_end: f64,
+    dealias: bool,
+) -> Result<f64, FluidError> {
+    let p = FluidParams {
+        re_tau: 1.0 / flow.nu(),
+        lx: 2.0 * PI,
+        ly: 2.0 * PI,
+        z0: 0.0,
+        z1: 1.0,
+        ex: el,
+        ey: el,
+        ez: 1,
+        order,
+        bottom: WallBc::FreeSlip,
+        top: WallBc::FreeSlip,
+        bdf_order: bdf,
+        dealias,
+        forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        initial: Initial::Rest,
+        cfl_max: 0.8,
+        ..Default::default()
+    };
+    let mut s = solver(p)?;
+    let m = s.ops.mesh.clone();
+    let field = |t: f64| -> Vec3 {
+        [
+            m.sample(|x, y, _| flow.exact(x, y, t)[0]),
+            m.sample(|x, y, _| flow.exact(x, y, t)[1]),
+            vec![0.0; m.n_nodes()],
+        ]
+    };
+    // exact start-up: the history u^{n−1}, u^{n−2} and their convective terms from the
+    // exact solution, so that BDFk/EXTk runs at order k from the first step
+    let times: Vec<f64> = (0..bdf).map(|j| -(j as f64) * dt).collect();
+    s.set_history(&times, times.iter().map(|&t| field(t)).collect())?;
+    let steps = (t_end / dt).round() as usize;
+    for _ in 0..steps {
+        s.advance(dt, None)?;
+    }
+    Ok(max_err(&s.state.u, &field(s.state.t), 2))
+}
+
+/// Orr–Sommerfeld (plane Poiseuille, Re = 7500, α = 1): growth rate of the perturbation
+/// energy between t1 and t2, from the eigenfunction of `re7500.dat`.
+pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f64, t2: f64) -> Result<f64, FluidError> {
+    let re = 7500.0;
+    let p = FluidParams {
+        re_tau: re,
+        lx: 2.0 * PI,
+        ly: 1.0,
+        z0: 0.0,
+        z1: 2.0,
+        ex,
+        ey: 1,
+        ez,
+        order,
+        bottom: WallBc::NoSlip,
+        top: WallBc::NoSlip,
+        bdf_order: 3,
+        dealias: true,
+        forcing: Forcing::PressureGradient {
+            g: [2.0 / re, 0.0, 0.0],
+        },
+        initial: Initial::Rest,
+        cfl_max: 0.8,
+        ..Default::default()
+    };
+    let mut s = solver(p)?;
+    let m = s.ops.mesh.clone();
+    let os = reference::OsEigenfunction::load();
+    let eps = 1e-5;
+    let base = m.sample(|_, _, z| z * (2.0 - z));
+    let u0 = [
+        m.sample(|x, _, z| {
+            let (ur, ui, _, _) = os.at(z);
+            z * (2.0 - z) + eps * (ur * x.cos() - ui * x.sin())
+        }),
+        vec![0.0; m.n_nodes()],
+        m.sample(|x, _, z| {
+            let (_, _, vr, vi) = os.at(z);
+            eps * (vr * x.cos() - vi * x.sin())
+        }),
+    ];
+    s.set_history(&[0.0], vec![u0])?;
+    let energy = |s: &FluidSolver| {
+        let u = &s.state.u;
+        let e: Vec<f64> = (0..s.n())
+            .map(|q| (u[0][q] - base[q]).powi(2) + u[1][q].powi(2) + u[2][q].powi(2))
+            .collect();
+        s.ops.mesh.integrate(&e)
+    };
+    let n1 = (t1 / dt).round() as usize;
+    let n2 = (t2 / dt).round() as usize;
+    let mut e1 = 0.0;
+    for step in 1..=n2 {
+        s.advance(dt, None)?;
+        if step == n1 {
+            e1 = energy(&s);
+        }
+    }
+    let e2 = energy(&s);
+    Ok((e2 / e1).ln() / (2.0 * (n2 - n1) as f64 * dt))
+}
+
+/// Manufactured volume fraction φ_f = 1 − a sin x (1 − cos t) (eq. 42), no forcing,
+/// free-slip walls: returns (max |∇·u − Q| / max |Q|, max |u − u_exact| / max |u_exact|)
+/// at t_end, where u_exact(x, t) = (C(t) + a cos x sin t)/φ_f solves the 1-D problem with
+/// zero mean momentum (C from ⟨u⟩ = 0).
+pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Result<(f64, f64), FluidError> {
+    let a = 0.2;
+    let p = FluidParams {
+        re_tau: 10.0,
+        lx: 2.0 * PI,
+        ly: 1.0,
+        z0: 0.0,
+        z1: 1.0,
+        ex: el,
+        ey: 1,
+        ez: 1,
+        order,
+        bottom: WallBc::FreeSlip,
+        top: WallBc::FreeSlip,
+        bdf_order: 3,
+        dealias: false,
+        forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        initial: Initial::Rest,
+        ..Default::default()
+    };
+    let mut s = solver(p)?;
+    let m = s.ops.mesh.clone();
+    let n = m.n_nodes();
+    let phi = |x: f64, t: f64| 1.0 - a * x.sin() * (1.0 - t.cos());
+    let zero = vec![0.0; n];
+    let steps = (t_end / dt).round() as usize;
+    for _ in 0..steps {
+        let t = s.state.t + dt;
+        let phi_f = m.sample(|x, _, _| phi(x, t));
+        s.advance(
+            dt,
+            Some(Coupling {
+                phi_f: &phi_f,
+                f_pf: [&zero, &zero, &zero],
+            }),
+        )?;
+    }
+    let t = s.state.t;
+    // C(t) = −a sin t ⟨cos x/φ⟩/⟨1/φ⟩ by the periodic trapezoid rule (spectral accuracy)
+    let nq = 4096;
+    let (mut s1, mut s2) = (0.0, 0.0);
+    for i in 0..nq {
+        let x = 2.0 * PI * i as f64 / nq as f64;
+        s1 += x.cos() / phi(x, t);
+        s2 += 1.0 / phi(x, t);
+    }
+    let c = -a * t.sin() * s1 / s2;
+    let exact = m.sample(|x, _, _| (c + a * x.cos() * t.sin()) / phi(x, t));
+    let uerr = s.state.u[0]
+        .iter()
+        .zip(&exact)
+        .map(|(u, e)| (u - e).abs())
+        .fold(0.0, f64::max);
+    let umax = exact.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    // Q from the exact φ_f and the computed u: −(∂φ/∂t + u ∂φ/∂x)/φ
+    let qv: Vec<f64> = (0..n)
+        .map(|p| {
+            let [x, _, _] = m.coords(p);
+            let dphidt = -a * x.sin() * t.sin();
+            let dphidx = -a * x.cos() * (1.0 - t.cos());
+            -(dphidt + s.state.u[0][p] * dphidx) / phi(x, t)
+        })
+        .collect();
+    let qmax = qv.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let res = s.divergence_residual(Some(&qv));
+    Ok((res / qmax, uerr / umax))
+}

@@ -1,0 +1,392 @@
+//! The `[fluid]` section of a scene: the SEM solver's parameters, their defaults, one
+//! validation pass, and the derived numbers (grid size, Δt limit from the CFL number).
+//!
+//! Defaults are the paper's case (Guan et al. 2021, Table 2; PHYSICS.md): Re_τ = 180, the
+//! box 4π × 4π/3 × 1.31, 30 × 30 × 13 elements of order 11, no-slip bed, free-slip top,
+//! BDF3/EXT3, 3/2 dealiasing, constant G = (1, 0, 0), fast diagonalisation.
+
+use crate::gll::{ORDER_MAX, ORDER_MIN};
+use crate::mesh::{BoxMesh, geometric_bounds};
+use schemas::ParamError;
+use schemas::error::check;
+use serde::{Deserialize, Serialize};
+
+/// Wall condition at the bottom or top of z.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WallBc {
+    /// u = v = w = 0.
+    NoSlip,
+    /// w = 0, ∂u/∂z = ∂v/∂z = 0.
+    FreeSlip,
+}
+
+/// Velocity–pressure splitting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Splitting {
+    /// PN–PN with the high-order pressure boundary condition (Tomboulides, Lee & Orszag
+    /// 1997; Karniadakis, Israeli & Orszag 1991).
+    PnPn,
+}
+
+/// How the flow is driven.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum Forcing {
+    /// Constant mean pressure gradient G (the paper: G = (1, 0, 0)), a body force.
+    PressureGradient { g: [f64; 3] },
+    /// Constant flow rate: G_x adjusts every step so that the bulk velocity
+    /// (1/V) ∫ u dV equals `bulk_velocity`.
+    FlowRate { bulk_velocity: f64 },
+}
+
+/// Pressure and velocity solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolverKind {
+    /// Fast diagonalisation: exact direct solves (default).
+    Fdm,
+    /// Jacobi-preconditioned conjugate gradients, for comparison.
+    Pcg,
+}
+
+/// Base profile of the laminar-type initial conditions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseProfile {
+    /// The exact laminar solution under G (closed or open channel).
+    Laminar,
+    /// Reichardt's turbulent mean profile scaled to the wall units (a shorter transient).
+    Reichardt,
+}
+
+/// Initial condition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum Initial {
+    Rest,
+    /// The exact laminar profile for the forcing and wall conditions.
+    Laminar,
+    /// A base profile plus divergence-free streamwise-vortex and streak perturbations of
+    /// relative amplitude `amplitude` (seeded: same seed ⇒ same field) that trigger
+    /// turbulence at Re_τ = 180.
+    Perturbed {
+        base: BaseProfile,
+        amplitude: f64,
+        seed: u64,
+    },
+    /// The state saved by a checkpoint (file read by the process shell, which passes the
+    /// bytes to `FluidRole::restore`).
+    Checkpoint {
+        path: String,
+    },
+}
+
+/// The `[fluid]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FluidParams {
+    /// Friction Reynolds number; viscosity ν = 1/Re_τ (default 180).
+    pub re_tau: f64,
+    /// Streamwise period (default 4π).
+    pub lx: f64,
+    /// Spanwise period (default 4π/3).
+    pub ly: f64,
+    /// Bottom of the box (default 0, the bed).
+    pub z0: f64,
+    /// Top of the box (default 1.31).
+    pub z1: f64,
+    /// Elements in x, y, z (default 30, 30, 13).
+    pub ex: usize,
+    pub ey: usize,
+    pub ez: usize,
+    /// GLL order N, 2..=16 (default 11).
+    pub order: usize,
+    /// Ratio of successive z element heights, bottom to top (default 1: uniform; > 1
+    /// refines towards the bed). Ignored when `z_bounds` is given.
+    pub z_stretch: f64,
+    /// Explicit z element boundaries (ez + 1 values from z0 to z1), optional.
+    pub z_bounds: Option<Vec<f64>>,
+    /// Bottom wall (default no_slip).
+    pub bottom: WallBc,
+    /// Top wall (default free_slip: the open channel).
+    pub top: WallBc,
+    /// BDF/EXT order k = 1..=3 (default 3).
+    pub bdf_order: usize,
+    /// Splitting (default pn_pn).
+    pub splitting: Splitting,
+    /// 3/2 over-integration of the convective term (default true).
+    pub dealias: bool,
+    /// Driving (default constant G = (1, 0, 0)).
+    pub forcing: Forcing,
+    /// Linear solver (default fdm).
+    pub solver: SolverKind,
+    /// PCG relative residual tolerance (default 1e-10) and iteration cap (default 2000).
+    pub pcg_tol: f64,
+    pub pcg_max_iter: usize,
+    /// Largest admissible CFL number of a step; a larger one is an error (default 0.5).
+    pub cfl_max: f64,
+    /// Initial condition (default laminar).
+    pub initial: Initial,
+    /// Rayon threads of the solver (default 1).
+    pub threads: usize,
+}
+
+impl Default for FluidParams {
+    fn default() -> Self {
+        use std::f64::consts::PI;
+        Self {
+            re_tau: 180.0,
+            lx: 4.0 * PI,
+            ly: 4.0 * PI / 3.0,
+            z0: 0.0,
+            z1: 1.31,
+            ex: 30,
+            ey: 30,
+            ez: 13,
+            order: 11,
+            z_stretch: 1.0,
+            z_bounds: None,
+            bottom: WallBc::NoSlip,
+            top: WallBc::FreeSlip,
+            bdf_order: 3,
+            splitting: Splitting::PnPn,
+            dealias: true,
+            forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
+            solver: SolverKind::Fdm,
+            pcg_tol: 1e-10,
+            pcg_max_iter: 2000,
+            cfl_max: 0.5,
+            initial: Initial::Laminar,
+            threads: 1,
+        }
+    }
+}
+
+/// Parameters after validation: the only way to build a solver.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FluidConfig {
+    pub params: FluidParams,
+    /// Viscosity 1/Re_τ.
+    pub nu: f64,
+    /// z element boundaries (resolved from `z_bounds` or `z_stretch`).
+    pub z_bounds: Vec<f64>,
+}
+
+/// Numbers derived from a configuration (for `explain` and scene checks).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Derived {
+    /// Unique GLL nodes (the coupling grid): (Ex N) (Ey N) (Ez N + 1).
+    pub grid_points: usize,
+    /// Points counted per element, E (N+1)³ (Nek5000's count).
+    pub element_points: usize,
+    /// Smallest node spacing per direction.
+    pub min_spacing: [f64; 3],
+}
+
+impl FluidParams {
+    /// The one validation pass; errors name the key (`fluid.<key>`), the value and the range.
+    pub fn validate(&self) -> Result<FluidConfig, ParamError> {
+        let r = self.validate_inner().map_err(|e| e.within("fluid"))?;
+        Ok(r)
+    }
+
+    fn validate_inner(&self) -> Result<FluidConfig, ParamError> {
+        check::positive("re_tau", self.re_tau)?;
+        check::positive("lx", self.lx)?;
+        check::positive("ly", self.ly)?;
+        if !self.z0.is_finite() {
+            return Err(ParamError::new("z0", self.z0, "a finite value"));
+        }
+        if !(self.z1.is_finite() && self.z1 > self.z0) {
+            return Err(ParamError::new(
+                "z1",
+                self.z1,
+                format!("a finite value > z0 = {}", self.z0),
+            ));
+        }
+        for (k, v) in [("ex", self.ex), ("ey", self.ey), ("ez", self.ez)] {
+            check::int_in(k, v as i64, 1, 100_000)?;
+        }
+        check::int_in("order", self.order as i64, ORDER_MIN as i64, ORDER_MAX as i64)?;
+        check::int_in("bdf_order", self.bdf_order as i64, 1, 3)?;
+        check::in_left_open("cfl_max", self.cfl_max, 0.0, 2.0)?;
+        check::int_in("threads", self.threads as i64, 1, 1024)?;
+        check::in_left_open("pcg_tol", self.pcg_tol, 0.0, 1.0)?;
+        check::int_in("pcg_max_iter", self.pcg_max_iter as i64, 1, 1_000_000)?;
+        let z_bounds = match &self.z_bounds {
+            Some(b) => {
+                if b.len() != self.ez + 1 {
+                    return Err(ParamError::new(
+                        "z_bounds",
+                        format!("{} values", b.len()),
+                        format!("exactly ez + 1 = {}", self.ez + 1),
+                    ));
+                }
+                if b[0] != self.z0 || b[self.ez] != self.z1 {
+                    return Err(ParamError::new(
+                        "z_bounds",
+                        format!("{b:?}"),
+                        format!("from z0 = {} to z1 = {}", self.z0, self.z1),
+                    ));
+                }
+                if let Some(i) = (1..b.len()).find(|&i| !(b[i] > b[i - 1] && b[i].is_finite())) {
+                    return Err(ParamError::new(
+                        format!("z_bounds[{i}]"),
+                        b[i],
+                        "finite and strictly increasing",
+                    ));
+                }
+                b.clone()
+            }
+            None => {
+                check::in_closed("z_stretch", self.z_stretch, 0.05, 20.0)?;
+                geometric_bounds(self.z0, self.z1, self.ez, self.z_stretch)
+            }
+        };
+        match &self.forcing {
+            Forcing::PressureGradient { g } => {
+                for (c, v) in g.iter().enumerate() {
+                    if !v.is_finite() {
+                        return Err(ParamError::new(format!("forcing.g[{c}]"), v, "a finite value"));
+                    }
+                }
+            }
+            Forcing::FlowRate { bulk_velocity } => {
+                if !bulk_velocity.is_finite() {
+                    return Err(ParamError::new(
+                        "forcing.bulk_velocity",
+                        bulk_velocity,
+                        "a finite value",
+                    ));
+                }
+            }
+        }
+        if let Initial::Perturbed { amplitude, .. } = self.initial {
+            check::in_closed("initial.amplitude", amplitude, 0.0, 10.0)?;
+        }
+        // The box must have at least one unknown per direction for the FDM.
+        if self.bottom == WallBc::NoSlip && self.top == WallBc::NoSlip && self.ez * self.order < 2 {
+            return Err(ParamError::new("ez", self.ez, "ez·order >= 2 for two no-slip walls"));
+        }
+        Ok(FluidConfig {
+            params: self.clone(),
+            nu: 1.0 / self.re_tau,
+            z_bounds,
+        })
+    }
+}
+
+impl FluidConfig {
+    pub fn mesh(&self) -> BoxMesh {
+        let p = &self.params;
+        BoxMesh::new(p.order, p.lx, p.ly, p.ex, p.ey, self.z_bounds.clone())
+    }
+
+    pub fn derived(&self) -> Derived {
+        let p = &self.params;
+        let n = p.order;
+        let mesh = self.mesh();
+        let min_spacing = std::array::from_fn(|d| mesh.axes[d].spacing.iter().copied().fold(f64::INFINITY, f64::min));
+        Derived {
+            grid_points: (p.ex * n) * (p.ey * n) * (p.ez * n + 1),
+            element_points: p.ex * p.ey * p.ez * (n + 1).pow(3),
+            min_spacing,
+        }
+    }
+
+    /// Largest Δt with CFL ≤ cfl_max for a uniform velocity of magnitude `u` along each
+    /// direction: Δt = cfl_max / Σ_d (u / Δx_d,min).
+    pub fn dt_limit(&self, u: [f64; 3]) -> f64 {
+        let s = self.derived().min_spacing;
+        let rate: f64 = (0..3).map(|d| u[d].abs() / s[d]).sum();
+        if rate > 0.0 {
+            self.params.cfl_max / rate
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_give_the_paper_grid() {
+        let c = FluidParams::default().validate().unwrap();
+        let d = c.derived();
+        assert_eq!(d.grid_points, 330 * 330 * 144);
+        assert_eq!(d.element_points, 30 * 30 * 13 * 12 * 12 * 12);
+        assert!((d.element_points as f64 - 20.2e6).abs() < 0.1e6);
+        assert!(c.dt_limit([20.0, 0.0, 0.0]) > 0.0);
+    }
+
+    #[test]
+    fn bad_input_names_key_value_and_range() {
+        let p = FluidParams {
+            order: 17,
+            ..Default::default()
+        };
+        let e = p.validate().unwrap_err();
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("fluid.order", "17"));
+        assert_eq!(e.allowed, "an integer in 2..=16");
+        assert_eq!(
+            FluidParams {
+                lx: -1.0,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .key,
+            "fluid.lx"
+        );
+        assert_eq!(
+            FluidParams {
+                ez: 0,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .key,
+            "fluid.ez"
+        );
+        assert_eq!(
+            FluidParams {
+                cfl_max: 5.0,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .key,
+            "fluid.cfl_max"
+        );
+        assert_eq!(
+            FluidParams {
+                re_tau: f64::NAN,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .key,
+            "fluid.re_tau"
+        );
+        let zb = FluidParams {
+            ez: 2,
+            z_bounds: Some(vec![0.0, 2.0, 1.31]),
+            ..Default::default()
+        };
+        assert_eq!(zb.validate().unwrap_err().key, "fluid.z_bounds[2]");
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_and_defaults_filled() {
+        let p: FluidParams =
+            serde_json::from_str(r#"{"order": 7, "forcing": {"kind": "flow_rate", "bulk_velocity": 1.0}}"#).unwrap();
+        assert_eq!(p.order, 7);
+        assert_eq!(p.ex, 30);
+        assert!(serde_json::from_str::<FluidParams>(r#"{"ordr": 7}"#).is_err());
+        assert!(serde_json::from_str::<FluidParams>(r#"{"bottom": "sticky"}"#).is_err());
+    }
+}
