@@ -1,8 +1,11 @@
 //! The bedload coupler: scene files, the solver processes and the handshake between them,
 //! MCAP recording and replay, and the analysis of recordings (DESIGN.md).
 
+pub mod cli;
 pub mod handshake;
+pub mod plane;
 pub mod record;
+pub mod replay;
 pub mod roles;
 pub mod scene;
 pub mod supervise;

@@ -1,0 +1,286 @@
+//! The coupler's control plane, shared by `run` and `replay`: the control publisher, a status
+//! subscriber and a waker per solver, the solver processes, and event-based waits for status
+//! with a timeout and liveness checks.
+
+use crate::supervise::{SuperviseError, Supervisor};
+use schemas::solver::Role;
+use schemas::wire::{Command, Control, Status, StatusKind, untext};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use transport::ports::{MessagePublisher, MessageSubscriber};
+use transport::wait::{Waiter, Waker};
+use transport::{Endpoint, RunPrefix, TransportError, Wake};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("step {step}: {cause}")]
+    Transport { step: u64, cause: TransportError },
+    #[error("step {step}: {cause}")]
+    Process { step: u64, cause: SuperviseError },
+    #[error("step {step}: the {role} solver reported: {quantity}[{index}] = {value}: {message}")]
+    Solver {
+        step: u64,
+        role: Role,
+        quantity: String,
+        index: u64,
+        value: f64,
+        message: String,
+    },
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
+    #[error("{0}")]
+    Io(String),
+}
+
+impl RunError {
+    /// The step at which the run stopped, where one applies.
+    pub fn step(&self) -> Option<u64> {
+        match self {
+            RunError::Transport { step, .. } | RunError::Process { step, .. } | RunError::Solver { step, .. } => {
+                Some(*step)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// The `targets` bit of a role.
+pub fn bit(role: Role) -> u32 {
+    1 << role as u32
+}
+
+fn names(mask: u32) -> String {
+    [Role::Fluid, Role::Particle]
+        .iter()
+        .filter(|r| mask & bit(**r) != 0)
+        .map(|r| r.name())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Arguments of a solver process: `serve --role R --prefix P --scene F --timeout T`.
+pub fn serve_args(
+    role: Role,
+    prefix: &RunPrefix,
+    scene: &Path,
+    timeout: f64,
+    checkpoints: Option<&PathBuf>,
+) -> Vec<String> {
+    let mut args = vec![
+        "serve".to_string(),
+        "--role".into(),
+        role.name().into(),
+        "--prefix".into(),
+        prefix.as_str().into(),
+        "--scene".into(),
+        scene.display().to_string(),
+        "--timeout".into(),
+        timeout.to_string(),
+    ];
+    if let Some(dir) = checkpoints {
+        args.extend(["--checkpoint-dir".into(), dir.display().to_string()]);
+    }
+    args
+}
+
+/// The control message as recorded (JSON; every field, so that replay re-sends it exactly).
+pub fn control_json(c: &Control) -> serde_json::Value {
+    let command = Command::from_u32(c.command)
+        .map(|k| format!("{k:?}").to_lowercase())
+        .unwrap_or_default();
+    serde_json::json!({
+        "command": command, "targets": c.targets, "substeps": c.substeps, "flags": c.flags,
+        "step": c.step, "input_step": c.input_step, "time": c.time, "dt": c.dt,
+    })
+}
+
+/// Inverse of [`control_json`].
+pub fn control_from_json(v: &serde_json::Value) -> Option<Control> {
+    let command = ["init", "advance", "checkpoint", "stop"]
+        .iter()
+        .position(|c| v["command"] == *c)? as u32;
+    Some(Control {
+        command,
+        targets: v["targets"].as_u64()? as u32,
+        substeps: v["substeps"].as_u64()? as u32,
+        flags: v["flags"].as_u64()? as u32,
+        step: v["step"].as_u64()?,
+        input_step: v["input_step"].as_u64()?,
+        time: v["time"].as_f64()?,
+        dt: v["dt"].as_f64()?,
+    })
+}
+
+/// The status message as recorded.
+pub fn status_json(role: Role, s: &Status) -> serde_json::Value {
+    let kind = StatusKind::from_u32(s.kind)
+        .map(|k| format!("{k:?}").to_lowercase())
+        .unwrap_or_default();
+    let mut json = serde_json::json!({
+        "kind": kind, "role": role.name(), "step": s.step, "solve_seconds": s.solve_seconds,
+        "diagnostics": s.diagnostics.to_vec(),
+    });
+    if s.kind == StatusKind::Error as u32 {
+        json["error"] = serde_json::json!({
+            "quantity": untext(&s.error_quantity), "index": s.error_index,
+            "value": s.error_value, "message": untext(&s.message),
+        });
+    }
+    json
+}
+
+pub struct Plane {
+    pub endpoint: Endpoint,
+    waiter: Waiter,
+    control: MessagePublisher<Control>,
+    status: Vec<(Role, MessageSubscriber<Status>, Waker)>,
+    pub supervisor: Supervisor,
+    pub timeout: Duration,
+}
+
+impl std::fmt::Debug for Plane {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Plane").field("endpoint", &self.endpoint).finish()
+    }
+}
+
+impl Plane {
+    /// Creates the coupler's ports for `roles` (before any solver starts, so that theirs
+    /// find ours: NOTES trap 6).
+    pub fn open(prefix: &RunPrefix, scene_hash: u64, roles: &[Role], timeout: Duration) -> Result<Self, RunError> {
+        let at0 = |cause| RunError::Transport { step: 0, cause };
+        let endpoint = Endpoint::join(prefix, "coupler", scene_hash).map_err(at0)?;
+        let waiter = Waiter::new(&endpoint, Wake::Coupler).map_err(at0)?;
+        let control = MessagePublisher::new(endpoint.control_service().map_err(at0)?, "control").map_err(at0)?;
+        let mut status = Vec::new();
+        for &r in roles {
+            let svc = endpoint.status_service(r).map_err(at0)?;
+            let sub = MessageSubscriber::new(&svc, format!("status/{r}")).map_err(at0)?;
+            status.push((r, sub, Waker::new(&endpoint, Wake::Solver(r)).map_err(at0)?));
+        }
+        Ok(Self {
+            endpoint,
+            waiter,
+            control,
+            status,
+            supervisor: Supervisor::default(),
+            timeout,
+        })
+    }
+
+    /// Targets bits of every solver of the run.
+    pub fn all(&self) -> u32 {
+        self.status.iter().fold(0, |m, (r, _, _)| m | bit(*r))
+    }
+
+    /// Publishes a command and wakes its targets.
+    pub fn send(&self, ctl: &Control) -> Result<(), RunError> {
+        let at = |cause| RunError::Transport { step: ctl.step, cause };
+        self.control.send(*ctl).map_err(at)?;
+        for (r, _, waker) in &self.status {
+            if ctl.targets & bit(*r) != 0 {
+                waker.wake().map_err(at)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits until every role in `targets` reported `kind` at `step`. Returns every status
+    /// received meanwhile (for recording). A solver's error, a dead process, a timeout or a
+    /// signal end the wait with an error naming the process and the step.
+    pub fn await_status(
+        &mut self,
+        targets: u32,
+        kind: StatusKind,
+        step: u64,
+    ) -> Result<Vec<(Role, Status)>, (RunError, Vec<(Role, Status)>)> {
+        let mut pending = targets;
+        let mut got = Vec::new();
+        let what = format!("{kind:?} at step {step}");
+        while pending != 0 {
+            let Plane {
+                endpoint,
+                waiter,
+                status,
+                supervisor,
+                timeout,
+                ..
+            } = self;
+            let mut died = None;
+            let next = waiter.until(
+                &what,
+                *timeout,
+                || {
+                    for (r, sub, _) in status.iter() {
+                        if pending & bit(*r) != 0 {
+                            if let Some(s) = sub.receive()? {
+                                return Ok(Some((*r, s)));
+                            }
+                        }
+                    }
+                    Ok(None)
+                },
+                || {
+                    if !endpoint.alive() {
+                        return Err(TransportError::Interrupted);
+                    }
+                    supervisor.check().map_err(|e| {
+                        died = Some(e);
+                        TransportError::Interrupted
+                    })
+                },
+            );
+            let (role, s) = match (next, died) {
+                (Ok(g), _) => g,
+                (Err(_), Some(cause)) => return Err((RunError::Process { step, cause }, got)),
+                (Err(TransportError::Timeout { what, waited }), None) => {
+                    let what = format!("{what} (pending: {})", names(pending));
+                    let cause = TransportError::Timeout { what, waited };
+                    return Err((RunError::Transport { step, cause }, got));
+                }
+                (Err(cause), None) => return Err((RunError::Transport { step, cause }, got)),
+            };
+            got.push((role, s));
+            match StatusKind::from_u32(s.kind) {
+                Some(StatusKind::Error) => {
+                    let e = RunError::Solver {
+                        step: s.step,
+                        role,
+                        quantity: untext(&s.error_quantity),
+                        index: s.error_index,
+                        value: s.error_value,
+                        message: untext(&s.message),
+                    };
+                    return Err((e, got));
+                }
+                Some(k) if k == kind && s.step == step => pending &= !bit(role),
+                other => {
+                    let what = format!(
+                        "{role} solver sent {other:?} for step {} while {what} was expected",
+                        s.step
+                    );
+                    return Err((
+                        RunError::Transport {
+                            step,
+                            cause: TransportError::Protocol { what },
+                        },
+                        got,
+                    ));
+                }
+            }
+        }
+        Ok(got)
+    }
+
+    /// After a failure: tell the survivors to stop, give them `grace`, kill the rest.
+    pub fn abort(&mut self, step: u64, grace: Duration) {
+        let ctl = Control {
+            command: Command::Stop as u32,
+            targets: self.all(),
+            step,
+            ..Control::default()
+        };
+        let _ = self.send(&ctl);
+        let _ = self.supervisor.shutdown(grace);
+    }
+}
