@@ -101,10 +101,7 @@ fn serve(role: Role, prefix: &str, scene: &PathBuf, timeout: f64, checkpoint_dir
         Role::Fluid => scene.threads.fluid,
         Role::Particle => scene.threads.particle,
     };
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build_global()
-        .context("thread pool")?;
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
     let mut solver = crate::roles::build(&scene, role)?;
     let opts = transport::serve::ServeOptions {
         prefix: transport::RunPrefix::parse(prefix)?,
@@ -145,13 +142,7 @@ pub fn main() -> ExitCode {
             );
             Ok(())
         })(),
-        Cmd::Replay {
-            recording,
-            drive,
-            solver,
-            scene,
-            json,
-        } => (|| {
+        Cmd::Replay { recording, drive, solver, scene, json } => (|| {
             let solver = solver.map(|s| s.split_whitespace().map(String::from).collect());
             let report = crate::replay::replay_recording(&recording, drive.into(), solver, scene)?;
             if json {
@@ -165,23 +156,16 @@ pub fn main() -> ExitCode {
             match &report.divergence {
                 None => {
                     if !json {
-                        println!(
-                            "identical: every recorded {} stream reproduced bit for bit",
-                            report.driven
-                        );
+                        println!("identical: every recorded {} stream reproduced bit for bit", report.driven);
                     }
                     Ok(())
                 }
                 Some(d) => anyhow::bail!("{d}"),
             }
         })(),
-        Cmd::Serve {
-            role,
-            prefix,
-            scene,
-            timeout,
-            checkpoint_dir,
-        } => serve(role.into(), &prefix, &scene, timeout, checkpoint_dir),
+        Cmd::Serve { role, prefix, scene, timeout, checkpoint_dir } => {
+            serve(role.into(), &prefix, &scene, timeout, checkpoint_dir)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

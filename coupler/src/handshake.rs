@@ -133,18 +133,10 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     topics.extend(streams.iter().map(|s| s.name()));
     let recorder = Recorder::start(&out.join("run.mcap"), crate::metadata(scene), &topics)?;
 
-    let mut plane = Plane::open(
-        &prefix,
-        scene.hash(),
-        &roles,
-        Duration::from_secs_f64(scene.run.timeout),
-    )?;
+    let mut plane = Plane::open(&prefix, scene.hash(), &roles, Duration::from_secs_f64(scene.run.timeout))?;
     let mut subs = Vec::new();
     for &s in &streams {
-        let svc = plane
-            .endpoint
-            .field_service(s)
-            .map_err(|cause| RunError::Transport { step: 0, cause })?;
+        let svc = plane.endpoint.field_service(s).map_err(|cause| RunError::Transport { step: 0, cause })?;
         subs.push(FieldSubscriber::new(&svc, s.name()).map_err(|cause| RunError::Transport { step: 0, cause })?);
     }
     for &r in &roles {
@@ -152,17 +144,8 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             Role::Fluid => &launch.fluid,
             Role::Particle => &launch.particle,
         };
-        let args = serve_args(
-            r,
-            &prefix,
-            &scene_path,
-            scene.run.timeout,
-            launch.checkpoint_dir.as_ref(),
-        );
-        plane
-            .supervisor
-            .spawn(r, exe, &args)
-            .map_err(|cause| RunError::Process { step: 0, cause })?;
+        let args = serve_args(r, &prefix, &scene_path, scene.run.timeout, launch.checkpoint_dir.as_ref());
+        plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
     }
 
     let mut c = Coupling {
@@ -177,21 +160,18 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     };
     let mut result = c.drive();
     if let Err(e) = &result {
-        c.plane
-            .abort(e.step().unwrap_or(c.steps_done), Duration::from_millis(500));
+        c.plane.abort(e.step().unwrap_or(c.steps_done), Duration::from_millis(500));
     } else {
         let problems = c.plane.supervisor.shutdown(Duration::from_secs(5));
         if !problems.is_empty() {
             result = Err(RunError::Io(problems.join("; ")));
         }
     }
-    let Coupling {
-        recorder,
-        mut timing,
-        last_status,
-        steps_done,
-        ..
-    } = c;
+    let Coupling { recorder, mut timing, last_status, steps_done, plane, streams: subs, .. } = c;
+    drop((plane, subs));
+    if let Err(e) = prefix.clean_up() {
+        eprintln!("coupler: warning: {e}");
+    }
     timing.setup = clock.elapsed().as_secs_f64() - timing.wall;
     let record = recorder.finish()?;
     let summary = Summary {
@@ -222,22 +202,14 @@ impl Coupling<'_> {
             step,
             input_step,
             time: step as f64 * self.scene.run.dt,
-            dt: if command == Command::Advance {
-                self.scene.run.dt
-            } else {
-                0.0
-            },
+            dt: if command == Command::Advance { self.scene.run.dt } else { 0.0 },
         }
     }
 
     fn send(&self, ctl: Control) -> Result<(), RunError> {
         self.plane.send(&ctl)?;
         let data = control_json(&ctl).to_string().into_bytes();
-        self.recorder.record(Entry {
-            topic: "control",
-            sim_time: ctl.time,
-            data,
-        })?;
+        self.recorder.record(Entry { topic: "control", sim_time: ctl.time, data })?;
         Ok(())
     }
 
@@ -245,11 +217,7 @@ impl Coupling<'_> {
         for (role, s) in got {
             let data = status_json(*role, s).to_string().into_bytes();
             let sim_time = s.step as f64 * self.scene.run.dt;
-            self.recorder.record(Entry {
-                topic: status_topic(*role),
-                sim_time,
-                data,
-            })?;
+            self.recorder.record(Entry { topic: status_topic(*role), sim_time, data })?;
             if s.kind == StatusKind::Done as u32 {
                 match role {
                     Role::Fluid => self.timing.fluid += s.solve_seconds,
@@ -284,11 +252,7 @@ impl Coupling<'_> {
                 if scheduled || sub.name() == Stream::FluidGrid.name() || sub.name() == Stream::ParticleState.name() {
                     let data = field_bytes(&h, sample.payload());
                     drop(sample);
-                    self.recorder.record(Entry {
-                        topic: sub.name(),
-                        sim_time: h.time,
-                        data,
-                    })?;
+                    self.recorder.record(Entry { topic: sub.name(), sim_time: h.time, data })?;
                 }
             }
         }
@@ -339,10 +303,7 @@ impl Coupling<'_> {
                 let rate = (step + 1) as f64 / started.elapsed().as_secs_f64();
                 let eta = (steps - step - 1) as f64 / rate;
                 let t = (step + 1) as f64 * self.scene.run.dt;
-                eprintln!(
-                    "step {:>7}/{steps}  t = {t:.5}  {rate:.1} steps/s  ETA {eta:.0} s",
-                    step + 1
-                );
+                eprintln!("step {:>7}/{steps}  t = {t:.5}  {rate:.1} steps/s  ETA {eta:.0} s", step + 1);
             }
         }
         self.timing.wall = started.elapsed().as_secs_f64();

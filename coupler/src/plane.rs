@@ -18,14 +18,7 @@ pub enum RunError {
     #[error("step {step}: {cause}")]
     Process { step: u64, cause: SuperviseError },
     #[error("step {step}: the {role} solver reported: {quantity}[{index}] = {value}: {message}")]
-    Solver {
-        step: u64,
-        role: Role,
-        quantity: String,
-        index: u64,
-        value: f64,
-        message: String,
-    },
+    Solver { step: u64, role: Role, quantity: String, index: u64, value: f64, message: String },
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
     #[error("{0}")]
@@ -85,9 +78,7 @@ pub fn serve_args(
 
 /// The control message as recorded (JSON; every field, so that replay re-sends it exactly).
 pub fn control_json(c: &Control) -> serde_json::Value {
-    let command = Command::from_u32(c.command)
-        .map(|k| format!("{k:?}").to_lowercase())
-        .unwrap_or_default();
+    let command = Command::from_u32(c.command).map(|k| format!("{k:?}").to_lowercase()).unwrap_or_default();
     serde_json::json!({
         "command": command, "targets": c.targets, "substeps": c.substeps, "flags": c.flags,
         "step": c.step, "input_step": c.input_step, "time": c.time, "dt": c.dt,
@@ -96,9 +87,7 @@ pub fn control_json(c: &Control) -> serde_json::Value {
 
 /// Inverse of [`control_json`].
 pub fn control_from_json(v: &serde_json::Value) -> Option<Control> {
-    let command = ["init", "advance", "checkpoint", "stop"]
-        .iter()
-        .position(|c| v["command"] == *c)? as u32;
+    let command = ["init", "advance", "checkpoint", "stop"].iter().position(|c| v["command"] == *c)? as u32;
     Some(Control {
         command,
         targets: v["targets"].as_u64()? as u32,
@@ -113,9 +102,7 @@ pub fn control_from_json(v: &serde_json::Value) -> Option<Control> {
 
 /// The status message as recorded.
 pub fn status_json(role: Role, s: &Status) -> serde_json::Value {
-    let kind = StatusKind::from_u32(s.kind)
-        .map(|k| format!("{k:?}").to_lowercase())
-        .unwrap_or_default();
+    let kind = StatusKind::from_u32(s.kind).map(|k| format!("{k:?}").to_lowercase()).unwrap_or_default();
     let mut json = serde_json::json!({
         "kind": kind, "role": role.name(), "step": s.step, "solve_seconds": s.solve_seconds,
         "diagnostics": s.diagnostics.to_vec(),
@@ -158,14 +145,7 @@ impl Plane {
             let sub = MessageSubscriber::new(&svc, format!("status/{r}")).map_err(at0)?;
             status.push((r, sub, Waker::new(&endpoint, Wake::Solver(r)).map_err(at0)?));
         }
-        Ok(Self {
-            endpoint,
-            waiter,
-            control,
-            status,
-            supervisor: Supervisor::default(),
-            timeout,
-        })
+        Ok(Self { endpoint, waiter, control, status, supervisor: Supervisor::default(), timeout })
     }
 
     /// Targets bits of every solver of the run.
@@ -198,14 +178,7 @@ impl Plane {
         let mut got = Vec::new();
         let what = format!("{kind:?} at step {step}");
         while pending != 0 {
-            let Plane {
-                endpoint,
-                waiter,
-                status,
-                supervisor,
-                timeout,
-                ..
-            } = self;
+            let Plane { endpoint, waiter, status, supervisor, timeout, .. } = self;
             let mut died = None;
             let next = waiter.until(
                 &what,
@@ -255,17 +228,8 @@ impl Plane {
                 }
                 Some(k) if k == kind && s.step == step => pending &= !bit(role),
                 other => {
-                    let what = format!(
-                        "{role} solver sent {other:?} for step {} while {what} was expected",
-                        s.step
-                    );
-                    return Err((
-                        RunError::Transport {
-                            step,
-                            cause: TransportError::Protocol { what },
-                        },
-                        got,
-                    ));
+                    let what = format!("{role} solver sent {other:?} for step {} while {what} was expected", s.step);
+                    return Err((RunError::Transport { step, cause: TransportError::Protocol { what } }, got));
                 }
             }
         }
@@ -274,12 +238,7 @@ impl Plane {
 
     /// After a failure: tell the survivors to stop, give them `grace`, kill the rest.
     pub fn abort(&mut self, step: u64, grace: Duration) {
-        let ctl = Control {
-            command: Command::Stop as u32,
-            targets: self.all(),
-            step,
-            ..Control::default()
-        };
+        let ctl = Control { command: Command::Stop as u32, targets: self.all(), step, ..Control::default() };
         let _ = self.send(&ctl);
         let _ = self.supervisor.shutdown(grace);
     }

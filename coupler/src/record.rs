@@ -67,10 +67,7 @@ pub fn parse_field_bytes(b: &[u8]) -> Option<(FieldHeader, Vec<f64>)> {
         field_mask: u32_at(20),
         n_nodes: u64_at(24),
     };
-    let payload = b[32..]
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-        .collect();
+    let payload = b[32..].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
     Some((header, payload))
 }
 
@@ -102,27 +99,14 @@ impl Recorder {
         metadata: BTreeMap<String, String>,
         topics: &[&'static str],
     ) -> Result<Self, RecordError> {
-        let werr = |e: &dyn std::fmt::Display| RecordError::Write {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        };
+        let werr =
+            |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
         let file = File::create(path).map_err(|e| werr(&e))?;
-        let options = mcap::WriteOptions::new()
-            .compression(None)
-            .chunk_size(Some(4 << 20))
-            .profile("bedload");
-        let mut writer = options
-            .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|e| werr(&e))?;
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: "bedload".into(),
-                metadata,
-            })
-            .map_err(|e| werr(&e))?;
-        let json_schema = writer
-            .add_schema("bedload.Message", "jsonschema", br#"{"type":"object"}"#)
-            .map_err(|e| werr(&e))?;
+        let options = mcap::WriteOptions::new().compression(None).chunk_size(Some(4 << 20)).profile("bedload");
+        let mut writer = options.create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
+        writer.write_metadata(&mcap::records::Metadata { name: "bedload".into(), metadata }).map_err(|e| werr(&e))?;
+        let json_schema =
+            writer.add_schema("bedload.Message", "jsonschema", br#"{"type":"object"}"#).map_err(|e| werr(&e))?;
         let mut channels = BTreeMap::new();
         for &t in topics {
             let id = if JSON_TOPICS.contains(&t) {
@@ -140,11 +124,7 @@ impl Recorder {
             .name("mcap-writer".into())
             .spawn(move || write_loop(writer, channels, rx, p))
             .map_err(|e| werr(&e))?;
-        Ok(Self {
-            tx: Some(tx),
-            handle: Some(handle),
-            path: path.to_path_buf(),
-        })
+        Ok(Self { tx: Some(tx), handle: Some(handle), path: path.to_path_buf() })
     }
 
     pub fn path(&self) -> &Path {
@@ -153,11 +133,7 @@ impl Recorder {
 
     /// Queues a message (blocks while the queue is full).
     pub fn record(&self, entry: Entry) -> Result<(), RecordError> {
-        self.tx
-            .as_ref()
-            .ok_or(RecordError::Gone)?
-            .send(entry)
-            .map_err(|_| RecordError::Gone)
+        self.tx.as_ref().ok_or(RecordError::Gone)?.send(entry).map_err(|_| RecordError::Gone)
     }
 
     /// Drains the queue, writes the summary, closes the file.
@@ -188,26 +164,17 @@ fn write_loop(
     rx: Receiver<Entry>,
     path: String,
 ) -> Result<RecordStats, RecordError> {
-    let werr = |e: mcap::McapError| RecordError::Write {
-        path: path.clone(),
-        detail: e.to_string(),
-    };
+    let werr = |e: mcap::McapError| RecordError::Write { path: path.clone(), detail: e.to_string() };
     let mut stats = RecordStats::default();
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
     for entry in rx {
         let t0 = Instant::now();
         let Some(&channel_id) = channels.get(entry.topic) else {
-            return Err(RecordError::Write {
-                path,
-                detail: format!("unknown topic {}", entry.topic),
-            });
+            return Err(RecordError::Write { path, detail: format!("unknown topic {}", entry.topic) });
         };
         let seq = sequence.entry(channel_id).or_insert(0);
         *seq = seq.wrapping_add(1);
-        let publish_time = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| d.as_nanos() as u64)
-            .unwrap_or(0);
+        let publish_time = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
         let header = mcap::records::MessageHeader {
             channel_id,
             sequence: *seq,
@@ -227,10 +194,8 @@ fn write_loop(
 
 /// Reads every message of a recording (also one cut short: no summary needed).
 pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError> {
-    let rerr = |e: &dyn std::fmt::Display| RecordError::Write {
-        path: path.display().to_string(),
-        detail: e.to_string(),
-    };
+    let rerr =
+        |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
     let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
     let mut out = Vec::new();
     let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
@@ -248,10 +213,8 @@ pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError>
 
 /// The `bedload` metadata record of a recording.
 pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, RecordError> {
-    let rerr = |e: &dyn std::fmt::Display| RecordError::Write {
-        path: path.display().to_string(),
-        detail: e.to_string(),
-    };
+    let rerr =
+        |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
     let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
     for rec in mcap::read::LinearReader::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
         .map_err(|e| rerr(&e))?
@@ -271,13 +234,7 @@ mod tests {
 
     #[test]
     fn field_bytes_round_trip_bit_for_bit() {
-        let h = FieldHeader {
-            step: 7,
-            time: 0.1 + 0.2,
-            schema_version: 1,
-            field_mask: 3,
-            n_nodes: 2,
-        };
+        let h = FieldHeader { step: 7, time: 0.1 + 0.2, schema_version: 1, field_mask: 3, n_nodes: 2 };
         let p = [1.0, -0.0, f64::MIN_POSITIVE, 1e300, 3.5, 2.0];
         let (h2, p2) = parse_field_bytes(&field_bytes(&h, &p)).unwrap();
         assert_eq!(h, h2);
@@ -299,10 +256,7 @@ mod tests {
                 data: format!("{{\"step\":{step}}}").into_bytes(),
             })
             .unwrap();
-            let h = FieldHeader {
-                step,
-                ..Default::default()
-            };
+            let h = FieldHeader { step, ..Default::default() };
             rec.record(Entry {
                 topic: "fluid/fields",
                 sim_time: step as f64,

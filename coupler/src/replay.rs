@@ -66,11 +66,7 @@ fn locate(stream: Stream, h: &FieldHeader, i: usize) -> (String, u64) {
     let mut left = comp;
     for f in FieldMask(h.field_mask).fields() {
         if left < f.components() {
-            let name = if f.components() == 1 {
-                f.name().to_string()
-            } else {
-                format!("{}[{left}]", f.name())
-            };
+            let name = if f.components() == 1 { f.name().to_string() } else { format!("{}[{left}]", f.name()) };
             return (name, index);
         }
         left -= f.components();
@@ -118,11 +114,8 @@ pub struct ReplayOptions {
 pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     let ioerr = |e: &dyn std::fmt::Display| RunError::Io(format!("replay {}: {e}", opts.recording.display()));
     let meta = read_metadata(&opts.recording)?;
-    let recorded_scene = Scene::parse(
-        meta.get("scene").ok_or_else(|| ioerr(&"no scene in metadata"))?,
-        "recorded",
-    )
-    .map_err(|e| ioerr(&e))?;
+    let recorded_scene = Scene::parse(meta.get("scene").ok_or_else(|| ioerr(&"no scene in metadata"))?, "recorded")
+        .map_err(|e| ioerr(&e))?;
     let scene = match &opts.scene {
         Some(p) => Scene::load(p).map_err(|e| ioerr(&e))?,
         None => recorded_scene.clone(),
@@ -154,12 +147,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     let scene_path = opts.work.join("scene.toml");
     std::fs::write(&scene_path, scene.to_toml()).map_err(|e| ioerr(&e))?;
     let prefix = RunPrefix::unique();
-    let mut plane = Plane::open(
-        &prefix,
-        scene.hash(),
-        &[role],
-        Duration::from_secs_f64(scene.run.timeout),
-    )?;
+    let mut plane = Plane::open(&prefix, scene.hash(), &[role], Duration::from_secs_f64(scene.run.timeout))?;
     let at0 = |cause| RunError::Transport { step: 0, cause };
     let mut publishers = BTreeMap::new();
     for &s in &fed {
@@ -181,10 +169,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         _ => (std::env::current_exe().map_err(|e| ioerr(&e))?, Vec::new()),
     };
     args.extend(serve_args(role, &prefix, &scene_path, scene.run.timeout, None));
-    plane
-        .supervisor
-        .spawn(role, &exe, &args)
-        .map_err(|cause| RunError::Process { step: 0, cause })?;
+    plane.supervisor.spawn(role, &exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
 
     let mut report = ReplayReport {
         driven: role.name().into(),
@@ -193,19 +178,16 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         values_compared: 0,
         divergence: None,
     };
-    let result = drive(
-        &mut plane,
-        &controls,
-        &samples,
-        &mut publishers,
-        &subscribers,
-        &mut report,
-    );
+    let result = drive(&mut plane, &controls, &samples, &mut publishers, &subscribers, &mut report);
     match &result {
         Ok(()) if report.divergence.is_none() => {
             let _ = plane.supervisor.shutdown(Duration::from_secs(5));
         }
         _ => plane.abort(report.steps, Duration::from_millis(500)),
+    }
+    drop((plane, publishers, subscribers));
+    if let Err(e) = prefix.clean_up() {
+        eprintln!("coupler: warning: {e}");
     }
     result.map(|_| report)
 }
@@ -260,10 +242,7 @@ fn drive(
         plane.await_status(me, kind, out_step).map_err(|(e, _)| e)?;
         for (stream, sub) in subscribers {
             let mut seen = false;
-            while let Some(sample) = sub
-                .receive()
-                .map_err(|cause| RunError::Transport { step: out_step, cause })?
-            {
+            while let Some(sample) = sub.receive().map_err(|cause| RunError::Transport { step: out_step, cause })? {
                 let h = *sample.user_header();
                 seen |= h.step == out_step;
                 let Some(recorded) = samples.get(&(stream.name().to_string(), h.step)) else {
@@ -305,11 +284,5 @@ pub fn replay_recording(
     scene: Option<PathBuf>,
 ) -> Result<ReplayReport, RunError> {
     let work = recording.with_extension(format!("replay-{}", drive.name()));
-    replay(&ReplayOptions {
-        recording: recording.to_path_buf(),
-        drive,
-        solver,
-        scene,
-        work,
-    })
+    replay(&ReplayOptions { recording: recording.to_path_buf(), drive, solver, scene, work })
 }

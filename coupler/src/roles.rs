@@ -9,10 +9,7 @@ use schemas::solver::{CoupledSolver, Role};
 pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamError> {
     match role {
         Role::Fluid => {
-            let f = scene
-                .fluid
-                .as_ref()
-                .ok_or_else(|| ParamError::new("fluid", "absent", "a [fluid] section"))?;
+            let f = scene.fluid.as_ref().ok_or_else(|| ParamError::new("fluid", "absent", "a [fluid] section"))?;
             match f.backend {
                 FluidBackend::Prescribed => Ok(Box::new(
                     PrescribedFlow::new(f.prescribed.clone(), scene.fluid_outputs())

@@ -52,13 +52,7 @@ pub struct RunParams {
 
 impl Default for RunParams {
     fn default() -> Self {
-        Self {
-            steps: 100,
-            dt: 5e-4,
-            scheme: Scheme::Sequential,
-            substeps: 1,
-            timeout: 60.0,
-        }
+        Self { steps: 100, dt: 5e-4, scheme: Scheme::Sequential, substeps: 1, timeout: 60.0 }
     }
 }
 
@@ -74,10 +68,7 @@ pub struct RecordParams {
 
 impl Default for RecordParams {
     fn default() -> Self {
-        Self {
-            fields_every: 1,
-            state_every: 1,
-        }
+        Self { fields_every: 1, state_every: 1 }
     }
 }
 
@@ -179,32 +170,20 @@ fn parse_field(key: &str, name: &str) -> Result<Field, ParamError> {
 }
 
 fn fluid_fields() -> FieldMask {
-    FieldMask::of(&[
-        Field::Velocity,
-        Field::PressureGradient,
-        Field::Vorticity,
-        Field::MaterialAcceleration,
-    ])
+    FieldMask::of(&[Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration])
 }
 
 impl Scene {
     /// Parses and validates; `origin` names the source in messages.
     pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
-        let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        scene.validated().map_err(|error| SceneError::Invalid {
-            origin: origin.to_string(),
-            error,
-        })
+        let scene: Scene = toml::from_str(text)
+            .map_err(|e| SceneError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        scene.validated().map_err(|error| SceneError::Invalid { origin: origin.to_string(), error })
     }
 
     pub fn load(path: &Path) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SceneError::Read { path: path.display().to_string(), source })?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -219,11 +198,7 @@ impl Scene {
         check::int_in("threads.fluid", self.threads.fluid as i64, 1, 1024)?;
         check::int_in("threads.particle", self.threads.particle as i64, 1, 1024)?;
         if self.fluid.is_none() && self.particles.is_none() {
-            return Err(ParamError::new(
-                "fluid",
-                "absent",
-                "a [fluid] or a [particles] section (or both)",
-            ));
+            return Err(ParamError::new("fluid", "absent", "a [fluid] or a [particles] section (or both)"));
         }
         if let Some(f) = &self.fluid {
             match f.backend {
@@ -265,16 +240,9 @@ impl Scene {
             ));
         }
         if self.fluid.is_none() && !fields.is_empty() {
-            return Err(ParamError::new(
-                "coupling.fields",
-                format!("{fields:?}"),
-                "empty without a [fluid] section",
-            ));
+            return Err(ParamError::new("coupling.fields", format!("{fields:?}"), "empty without a [fluid] section"));
         }
-        let fluid_takes_feedback = self
-            .fluid
-            .as_ref()
-            .is_some_and(|f| f.backend != FluidBackend::Prescribed);
+        let fluid_takes_feedback = self.fluid.as_ref().is_some_and(|f| f.backend != FluidBackend::Prescribed);
         let two_way = self.coupling.two_way.unwrap_or(two_way_default && fluid_takes_feedback);
         if two_way && (self.fluid.is_none() || self.particles.is_none()) {
             return Err(ParamError::new(
@@ -300,12 +268,7 @@ impl Scene {
     /// The fields the fluid publishes (resolved).
     pub fn fluid_outputs(&self) -> FieldMask {
         let names = self.coupling.fields.as_deref().unwrap_or_default();
-        FieldMask::of(
-            &names
-                .iter()
-                .filter_map(|n| parse_field("coupling.fields", n).ok())
-                .collect::<Vec<_>>(),
-        )
+        FieldMask::of(&names.iter().filter_map(|n| parse_field("coupling.fields", n).ok()).collect::<Vec<_>>())
     }
 
     pub fn two_way(&self) -> bool {
@@ -320,9 +283,7 @@ impl Scene {
     /// FNV-1a of the effective scene: service attribute, so that processes of different
     /// scenes never connect.
     pub fn hash(&self) -> u64 {
-        self.to_toml().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-        })
+        self.to_toml().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
     }
 }
 

@@ -10,18 +10,9 @@ use std::time::{Duration, Instant};
 #[derive(Debug, thiserror::Error)]
 pub enum SuperviseError {
     #[error("cannot start the {role} solver `{exe}`: {source}")]
-    Spawn {
-        role: Role,
-        exe: String,
-        source: std::io::Error,
-    },
+    Spawn { role: Role, exe: String, source: std::io::Error },
     #[error("the {role} solver (`{exe}`, pid {pid}) {how}")]
-    Exited {
-        role: Role,
-        exe: String,
-        pid: u32,
-        how: String,
-    },
+    Exited { role: Role, exe: String, pid: u32, how: String },
 }
 
 /// One solver process.
@@ -54,17 +45,9 @@ impl Supervisor {
             .args(args)
             .stdin(Stdio::null())
             .spawn()
-            .map_err(|source| SuperviseError::Spawn {
-                role,
-                exe: exe.display().to_string(),
-                source,
-            })?;
+            .map_err(|source| SuperviseError::Spawn { role, exe: exe.display().to_string(), source })?;
         let pid = child.id();
-        self.solvers.push(Solver {
-            role,
-            exe: exe.display().to_string(),
-            child,
-        });
+        self.solvers.push(Solver { role, exe: exe.display().to_string(), child });
         Ok(pid)
     }
 

@@ -13,11 +13,7 @@ pub struct ParamError {
 
 impl ParamError {
     pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
-        Self {
-            key: key.into(),
-            value: value.to_string(),
-            allowed: allowed.into(),
-        }
+        Self { key: key.into(), value: value.to_string(), allowed: allowed.into() }
     }
 
     /// Prefix the key with a section name: `collision.e_n` → `particles.collision.e_n`.
@@ -39,20 +35,12 @@ pub mod check {
 
     /// `v > 0` and finite.
     pub fn positive(key: &str, v: f64) -> Result<f64, ParamError> {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(ParamError::new(key, v, "a finite value > 0"))
-        }
+        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(ParamError::new(key, v, "a finite value > 0")) }
     }
 
     /// `v >= 0` and finite.
     pub fn non_negative(key: &str, v: f64) -> Result<f64, ParamError> {
-        if v.is_finite() && v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(ParamError::new(key, v, "a finite value >= 0"))
-        }
+        if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(ParamError::new(key, v, "a finite value >= 0")) }
     }
 
     /// `lo <= v <= hi`.
@@ -66,20 +54,12 @@ pub mod check {
 
     /// `lo < v <= hi`.
     pub fn in_left_open(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ParamError> {
-        if v.is_finite() && v > lo && v <= hi {
-            Ok(v)
-        } else {
-            Err(ParamError::new(key, v, format!("({lo}, {hi}]")))
-        }
+        if v.is_finite() && v > lo && v <= hi { Ok(v) } else { Err(ParamError::new(key, v, format!("({lo}, {hi}]"))) }
     }
 
     /// An integer in `lo..=hi`.
     pub fn int_in(key: &str, v: i64, lo: i64, hi: i64) -> Result<i64, ParamError> {
-        if (lo..=hi).contains(&v) {
-            Ok(v)
-        } else {
-            Err(ParamError::new(key, v, format!("an integer in {lo}..={hi}")))
-        }
+        if (lo..=hi).contains(&v) { Ok(v) } else { Err(ParamError::new(key, v, format!("an integer in {lo}..={hi}"))) }
     }
 }
 
@@ -89,15 +69,10 @@ mod tests {
 
     #[test]
     fn message_names_key_value_and_range() {
-        let e = check::in_left_open("e_n", 1.5, 0.0, 1.0)
-            .unwrap_err()
-            .within("particles.collision");
+        let e = check::in_left_open("e_n", 1.5, 0.0, 1.0).unwrap_err().within("particles.collision");
         assert_eq!(e.to_string(), "invalid `particles.collision.e_n` = 1.5: allowed (0, 1]");
         assert!(check::positive("d_p", f64::NAN).is_err());
         assert!(check::positive("d_p", 0.0).is_err());
-        assert_eq!(
-            check::int_in("n", 17, 2, 16).unwrap_err().allowed,
-            "an integer in 2..=16"
-        );
+        assert_eq!(check::int_in("n", 17, 2, 16).unwrap_err().allowed, "an integer in 2..=16");
     }
 }

@@ -85,8 +85,7 @@ impl FieldMask {
     }
     /// Offset (in components) of field `f` within a payload of this mask.
     pub fn offset(self, f: Field) -> Option<usize> {
-        self.contains(f)
-            .then(|| self.fields().take_while(|g| *g != f).map(Field::components).sum())
+        self.contains(f).then(|| self.fields().take_while(|g| *g != f).map(Field::components).sum())
     }
 }
 
@@ -115,27 +114,15 @@ pub type FieldsMut<'a> = NodeFields<&'a mut [f64]>;
 
 impl NodeFields<Vec<f64>> {
     pub fn zeros(mask: FieldMask, n_nodes: usize) -> Self {
-        Self {
-            mask,
-            n_nodes,
-            data: vec![0.0; mask.components() * n_nodes],
-        }
+        Self { mask, n_nodes, data: vec![0.0; mask.components() * n_nodes] }
     }
 
     pub fn as_ref(&self) -> FieldsRef<'_> {
-        NodeFields {
-            mask: self.mask,
-            n_nodes: self.n_nodes,
-            data: &self.data,
-        }
+        NodeFields { mask: self.mask, n_nodes: self.n_nodes, data: &self.data }
     }
 
     pub fn as_mut(&mut self) -> FieldsMut<'_> {
-        NodeFields {
-            mask: self.mask,
-            n_nodes: self.n_nodes,
-            data: &mut self.data,
-        }
+        NodeFields { mask: self.mask, n_nodes: self.n_nodes, data: &mut self.data }
     }
 }
 
@@ -145,11 +132,7 @@ impl<S: AsRef<[f64]>> NodeFields<S> {
         let need = mask.components() * n_nodes;
         let len = data.as_ref().len();
         if len != need {
-            return Err(crate::ParamError::new(
-                "payload.len",
-                len,
-                format!("exactly {need} for {mask:?}"),
-            ));
+            return Err(crate::ParamError::new("payload.len", len, format!("exactly {need} for {mask:?}")));
         }
         Ok(Self { mask, n_nodes, data })
     }

@@ -34,18 +34,10 @@ impl CouplingGrid {
     ) -> Result<Self, ParamError> {
         fn increasing(key: &str, c: &[f64], w: &[f64], min_len: usize) -> Result<(), ParamError> {
             if c.len() < min_len || w.len() != c.len() {
-                return Err(ParamError::new(
-                    key,
-                    c.len(),
-                    format!(">= {min_len} nodes with one weight each"),
-                ));
+                return Err(ParamError::new(key, c.len(), format!(">= {min_len} nodes with one weight each")));
             }
             if let Some(i) = (1..c.len()).find(|&i| !(c[i] > c[i - 1]) || !c[i].is_finite()) {
-                return Err(ParamError::new(
-                    format!("{key}[{i}]"),
-                    c[i],
-                    "finite and strictly increasing",
-                ));
+                return Err(ParamError::new(format!("{key}[{i}]"), c[i], "finite and strictly increasing"));
             }
             if let Some(i) = w.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
                 return Err(ParamError::new(format!("w{key}[{i}]"), w[i], "a finite weight > 0"));
@@ -56,29 +48,12 @@ impl CouplingGrid {
         increasing("y", &y, &wy, 2)?;
         increasing("z", &z, &wz, 2)?;
         if !(lx > x[x.len() - 1] - x[0]) {
-            return Err(ParamError::new(
-                "lx",
-                lx,
-                format!("> x extent {}", x[x.len() - 1] - x[0]),
-            ));
+            return Err(ParamError::new("lx", lx, format!("> x extent {}", x[x.len() - 1] - x[0])));
         }
         if !(ly > y[y.len() - 1] - y[0]) {
-            return Err(ParamError::new(
-                "ly",
-                ly,
-                format!("> y extent {}", y[y.len() - 1] - y[0]),
-            ));
+            return Err(ParamError::new("ly", ly, format!("> y extent {}", y[y.len() - 1] - y[0])));
         }
-        Ok(Self {
-            x,
-            y,
-            z,
-            wx,
-            wy,
-            wz,
-            lx,
-            ly,
-        })
+        Ok(Self { x, y, z, wx, wy, wz, lx, ly })
     }
 
     /// A uniform grid with trapezoidal weights (periodic in x, y): for tests and for the

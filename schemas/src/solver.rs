@@ -62,13 +62,7 @@ pub struct SolverError {
 
 impl SolverError {
     pub fn new(step: u64, quantity: impl Into<String>, index: u64, value: f64, message: impl Into<String>) -> Self {
-        Self {
-            step,
-            quantity: quantity.into(),
-            index,
-            value,
-            message: message.into(),
-        }
+        Self { step, quantity: quantity.into(), index, value, message: message.into() }
     }
 }
 

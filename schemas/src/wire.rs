@@ -33,9 +33,7 @@ pub enum Command {
 
 impl Command {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Command::Init, Command::Advance, Command::Checkpoint, Command::Stop]
-            .into_iter()
-            .find(|c| *c as u32 == v)
+        [Command::Init, Command::Advance, Command::Checkpoint, Command::Stop].into_iter().find(|c| *c as u32 == v)
     }
 }
 
@@ -74,14 +72,9 @@ pub enum StatusKind {
 
 impl StatusKind {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [
-            StatusKind::Ready,
-            StatusKind::Done,
-            StatusKind::Error,
-            StatusKind::Stopped,
-        ]
-        .into_iter()
-        .find(|c| *c as u32 == v)
+        [StatusKind::Ready, StatusKind::Done, StatusKind::Error, StatusKind::Stopped]
+            .into_iter()
+            .find(|c| *c as u32 == v)
     }
 }
 

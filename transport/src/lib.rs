@@ -30,20 +30,14 @@ pub enum TransportError {
     #[error("{what}")]
     Protocol { what: String },
     #[error("{role} solver failed: {error}")]
-    Solver {
-        role: schemas::solver::Role,
-        error: schemas::solver::SolverError,
-    },
+    Solver { role: schemas::solver::Role, error: schemas::solver::SolverError },
     #[error("stopped by signal")]
     Interrupted,
 }
 
 impl TransportError {
     pub(crate) fn ipc(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
-        TransportError::Ipc {
-            what: what.into(),
-            detail: format!("{detail:?}"),
-        }
+        TransportError::Ipc { what: what.into(), detail: format!("{detail:?}") }
     }
     pub(crate) fn protocol(what: impl Into<String>) -> Self {
         TransportError::Protocol { what: what.into() }

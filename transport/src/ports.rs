@@ -39,12 +39,7 @@ impl FieldPublisher {
             .max_loaned_samples(1)
             .create()
             .map_err(|e| TransportError::ipc(format!("create publisher {name}"), e))?;
-        Ok(Self {
-            service,
-            publisher,
-            len,
-            name,
-        })
+        Ok(Self { service, publisher, len, name })
     }
 
     pub fn len(&self) -> usize {
@@ -62,9 +57,7 @@ impl FieldPublisher {
         header: FieldHeader,
         fill: impl FnOnce(&mut [f64]) -> Result<(), E>,
     ) -> Result<Result<usize, E>, TransportError> {
-        self.publisher
-            .update_connections()
-            .map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
+        self.publisher.update_connections().map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
         let sample = self
             .publisher
             .loan_slice_uninit(self.len)
@@ -75,9 +68,7 @@ impl FieldPublisher {
             return Ok(Err(e));
         }
         let expected = self.service.dynamic_config().number_of_subscribers();
-        let n = sample
-            .send()
-            .map_err(|e| TransportError::ipc(format!("send {}", self.name), e))?;
+        let n = sample.send().map_err(|e| TransportError::ipc(format!("send {}", self.name), e))?;
         if n < expected {
             return Err(TransportError::protocol(format!(
                 "{} step {}: delivered to {n} of {expected} subscribers",
@@ -110,11 +101,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> MessagePublisher<T> {
             .max_loaned_samples(1)
             .create()
             .map_err(|e| TransportError::ipc(format!("create publisher {name}"), e))?;
-        Ok(Self {
-            service,
-            publisher,
-            name,
-        })
+        Ok(Self { service, publisher, name })
     }
 
     /// Number of subscribers currently attached to the service.
@@ -124,19 +111,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> MessagePublisher<T> {
 
     /// Sends `msg` and checks that every subscriber of the service received it.
     pub fn send(&self, msg: T) -> Result<usize, TransportError> {
-        self.publisher
-            .update_connections()
-            .map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
+        self.publisher.update_connections().map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
         let expected = self.subscribers();
-        let n = self
-            .publisher
-            .send_copy(msg)
-            .map_err(|e| TransportError::ipc(format!("send {}", self.name), e))?;
+        let n = self.publisher.send_copy(msg).map_err(|e| TransportError::ipc(format!("send {}", self.name), e))?;
         if n < expected {
-            return Err(TransportError::protocol(format!(
-                "{}: delivered to {n} of {expected} subscribers",
-                self.name
-            )));
+            return Err(TransportError::protocol(format!("{}: delivered to {n} of {expected} subscribers", self.name)));
         }
         Ok(n)
     }
@@ -157,18 +136,14 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Debug for MessageSubscriber<T> {
 impl<T: Debug + ZeroCopySend + Copy + 'static> MessageSubscriber<T> {
     pub fn new(service: &PortFactory<Svc, T, ()>, name: impl Into<String>) -> Result<Self, TransportError> {
         let name = name.into();
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| TransportError::ipc(format!("subscribe {name}"), e))?;
+        let subscriber =
+            service.subscriber_builder().create().map_err(|e| TransportError::ipc(format!("subscribe {name}"), e))?;
         Ok(Self { subscriber, name })
     }
 
     /// The next message, if any (refreshing connections first, NOTES trap 1).
     pub fn receive(&self) -> Result<Option<T>, TransportError> {
-        self.subscriber
-            .update_connections()
-            .map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
+        self.subscriber.update_connections().map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
         match self.subscriber.receive() {
             Ok(s) => Ok(s.map(|s| *s.payload())),
             Err(e) => Err(TransportError::ipc(format!("receive {}", self.name), e)),
@@ -190,10 +165,8 @@ impl Debug for FieldSubscriber {
 
 impl FieldSubscriber {
     pub fn new(service: &FieldService, name: &'static str) -> Result<Self, TransportError> {
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| TransportError::ipc(format!("subscribe {name}"), e))?;
+        let subscriber =
+            service.subscriber_builder().create().map_err(|e| TransportError::ipc(format!("subscribe {name}"), e))?;
         Ok(Self { subscriber, name })
     }
 
@@ -203,12 +176,8 @@ impl FieldSubscriber {
 
     /// The next sample, if any.
     pub fn receive(&self) -> Result<Option<FieldSample>, TransportError> {
-        self.subscriber
-            .update_connections()
-            .map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
-        self.subscriber
-            .receive()
-            .map_err(|e| TransportError::ipc(format!("receive {}", self.name), e))
+        self.subscriber.update_connections().map_err(|e| TransportError::ipc(format!("connect {}", self.name), e))?;
+        self.subscriber.receive().map_err(|e| TransportError::ipc(format!("receive {}", self.name), e))
     }
 }
 

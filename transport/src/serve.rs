@@ -81,20 +81,13 @@ pub fn serve(
         Some(FieldSubscriber::new(&endpoint.field_service(s)?, s.name())?)
     };
     let grid_in = if role == Role::Particle && opts.with_peer {
-        Some(FieldSubscriber::new(
-            &endpoint.field_service(Stream::FluidGrid)?,
-            Stream::FluidGrid.name(),
-        )?)
+        Some(FieldSubscriber::new(&endpoint.field_service(Stream::FluidGrid)?, Stream::FluidGrid.name())?)
     } else {
         None
     };
     let status = MessagePublisher::new(endpoint.status_service(role)?, format!("status/{role}"))?;
     let wake_coupler = Waker::new(&endpoint, Wake::Coupler)?;
-    let wake_peer = if opts.with_peer {
-        Some(Waker::new(&endpoint, Wake::Solver(peer(role)))?)
-    } else {
-        None
-    };
+    let wake_peer = if opts.with_peer { Some(Waker::new(&endpoint, Wake::Solver(peer(role)))?) } else { None };
     let mut shell = Shell {
         solver,
         endpoint,
@@ -121,10 +114,7 @@ impl Shell<'_> {
             return Err(TransportError::Interrupted);
         }
         if std::os::unix::process::parent_id() == 1 {
-            return Err(TransportError::protocol(format!(
-                "{} solver: the coupler is gone",
-                self.role
-            )));
+            return Err(TransportError::protocol(format!("{} solver: the coupler is gone", self.role)));
         }
         Ok(())
     }
@@ -159,10 +149,7 @@ impl Shell<'_> {
 
     fn solver_error(&self, e: SolverError) -> TransportError {
         self.report_error(&e);
-        TransportError::Solver {
-            role: self.role,
-            error: e,
-        }
+        TransportError::Solver { role: self.role, error: e }
     }
 
     fn run(
@@ -194,13 +181,7 @@ impl Shell<'_> {
                 Command::Checkpoint => {
                     let bytes = self.solver.checkpoint();
                     on_checkpoint(ctl.step, bytes).map_err(|e| {
-                        self.solver_error(SolverError::new(
-                            ctl.step,
-                            "checkpoint",
-                            u64::MAX,
-                            f64::NAN,
-                            e.to_string(),
-                        ))
+                        self.solver_error(SolverError::new(ctl.step, "checkpoint", u64::MAX, f64::NAN, e.to_string()))
                     })?;
                     self.report(StatusKind::Done, ctl.step, 0.0, Diagnostics::default())?;
                 }
@@ -226,10 +207,7 @@ impl Shell<'_> {
                     Stream::FluidGrid.name(),
                     wire.len(),
                 )?;
-                let header = FieldHeader {
-                    schema_version: schemas::SCHEMA_VERSION,
-                    ..FieldHeader::default()
-                };
+                let header = FieldHeader { schema_version: schemas::SCHEMA_VERSION, ..FieldHeader::default() };
                 publisher
                     .send_with(header, |p| {
                         p.copy_from_slice(&wire);
@@ -281,13 +259,8 @@ impl Shell<'_> {
     fn publish(&mut self, step: u64, time: f64, flags: u32) -> Result<(), TransportError> {
         if let (Some(state), true) = (&self.state, flags & PUBLISH_STATE != 0) {
             let n = state.len() / schemas::solver::STATE_LAYOUT.len();
-            let header = FieldHeader {
-                step,
-                time,
-                schema_version: schemas::SCHEMA_VERSION,
-                field_mask: 0,
-                n_nodes: n as u64,
-            };
+            let header =
+                FieldHeader { step, time, schema_version: schemas::SCHEMA_VERSION, field_mask: 0, n_nodes: n as u64 };
             let solver = &*self.solver;
             state
                 .send_with(header, |p| {
@@ -321,16 +294,7 @@ impl Shell<'_> {
         let start = Instant::now();
         let mask = self.solver.inputs();
         let diagnostics = match &self.input {
-            None => self.solver.advance(
-                ctl.step,
-                ctl.time,
-                ctl.dt,
-                NodeFields {
-                    mask,
-                    n_nodes: 0,
-                    data: &[],
-                },
-            ),
+            None => self.solver.advance(ctl.step, ctl.time, ctl.dt, NodeFields { mask, n_nodes: 0, data: &[] }),
             Some(input) => {
                 let want = ctl.input_step;
                 let sample = self.waiter.until(
@@ -369,11 +333,6 @@ impl Shell<'_> {
         };
         let diagnostics = diagnostics.map_err(|e| self.solver_error(e))?;
         self.publish(ctl.step + 1, ctl.time + ctl.dt, ctl.flags)?;
-        self.report(
-            StatusKind::Done,
-            ctl.step + 1,
-            start.elapsed().as_secs_f64(),
-            diagnostics,
-        )
+        self.report(StatusKind::Done, ctl.step + 1, start.elapsed().as_secs_f64(), diagnostics)
     }
 }

@@ -22,25 +22,41 @@ pub struct RunPrefix(String);
 impl RunPrefix {
     /// A fresh prefix from the process id and the clock.
     pub fn unique() -> Self {
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0);
+        let nanos =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
         RunPrefix(format!("bl{}x{:x}_", std::process::id(), nanos & 0xffff_ffff_ffff))
     }
 
     /// Accepts a prefix given on a command line: ASCII letters, digits and `_` only.
     pub fn parse(s: &str) -> Result<Self, TransportError> {
         if s.is_empty() || s.len() > 64 || !s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-            return Err(TransportError::protocol(format!(
-                "run prefix `{s}`: allowed 1–64 of [A-Za-z0-9_]"
-            )));
+            return Err(TransportError::protocol(format!("run prefix `{s}`: allowed 1–64 of [A-Za-z0-9_]")));
         }
         Ok(RunPrefix(s.to_string()))
     }
 
     pub fn as_str(&self) -> &str {
         &self.0
+    }
+
+    /// Removes what a finished run leaves behind in `/dev/shm` and `/tmp/iceoryx2`: the
+    /// resources of dead nodes (a solver killed by a signal, NOTES trap 7) and the prefix's
+    /// node-management segment. Call only once no process of the run is alive.
+    pub fn clean_up(&self) -> Result<(), TransportError> {
+        let config = self.config()?;
+        {
+            // Creating a node cleans dead nodes of the prefix; then ask once more explicitly.
+            let node = NodeBuilder::new()
+                .config(&config)
+                .create::<Svc>()
+                .map_err(|e| TransportError::ipc("cleanup node", e))?;
+            node.try_cleanup_dead_nodes();
+        }
+        // SAFETY: every process of this run has ended (the caller's contract), so nothing maps
+        // the segment any more.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(&config) }
+            .map(|_| ())
+            .map_err(|e| TransportError::ipc("remove the node-management segment", e))
     }
 
     fn config(&self) -> Result<Config, TransportError> {
@@ -62,13 +78,8 @@ pub enum Stream {
 }
 
 impl Stream {
-    pub const ALL: [Stream; 5] = [
-        Stream::FluidGrid,
-        Stream::FluidFields,
-        Stream::ParticleFeedback,
-        Stream::ParticleState,
-        Stream::BedStats,
-    ];
+    pub const ALL: [Stream; 5] =
+        [Stream::FluidGrid, Stream::FluidFields, Stream::ParticleFeedback, Stream::ParticleState, Stream::BedStats];
 
     /// The service (and MCAP topic) name.
     pub const fn name(self) -> &'static str {

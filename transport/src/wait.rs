@@ -51,15 +51,10 @@ impl Waiter {
             check()?;
             let waited = start.elapsed();
             if waited >= timeout {
-                return Err(TransportError::Timeout {
-                    what: what.to_string(),
-                    waited,
-                });
+                return Err(TransportError::Timeout { what: what.to_string(), waited });
             }
             let block = SLICE.min(timeout - waited);
-            self.listener
-                .timed_wait(|_| {}, block)
-                .map_err(|e| TransportError::ipc("listener wait", e))?;
+            self.listener.timed_wait(|_| {}, block).map_err(|e| TransportError::ipc("listener wait", e))?;
         }
     }
 }
@@ -86,9 +81,6 @@ impl Waker {
     }
 
     pub fn wake(&self) -> Result<(), TransportError> {
-        self.notifier
-            .notify()
-            .map(|_| ())
-            .map_err(|e| TransportError::ipc("notify", e))
+        self.notifier.notify().map(|_| ()).map_err(|e| TransportError::ipc("notify", e))
     }
 }

@@ -50,16 +50,7 @@ struct Params {
 
 impl Default for Params {
     fn default() -> Self {
-        Self {
-            n: 1000,
-            tau: 0.05,
-            w_s: 0.5,
-            seed: 1,
-            z0: 0.3,
-            z1: 0.9,
-            volume: 1e-5,
-            density_ratio: 2.65,
-        }
+        Self { n: 1000, tau: 0.05, w_s: 0.5, seed: 1, z0: 0.3, z1: 0.9, volume: 1e-5, density_ratio: 2.65 }
     }
 }
 
@@ -104,11 +95,7 @@ impl Tracers {
     fn node(&self, i: usize) -> usize {
         let g = self.grid.as_ref().expect("grid set before stepping");
         let (x, y, z) = (self.s[0][i], self.s[1][i], self.s[2][i]);
-        g.index(
-            nearest(&g.x, x, Some(g.lx)),
-            nearest(&g.y, y, Some(g.ly)),
-            nearest(&g.z, z, None),
-        )
+        g.index(nearest(&g.x, x, Some(g.lx)), nearest(&g.y, y, Some(g.ly)), nearest(&g.z, z, None))
     }
 }
 
@@ -120,11 +107,7 @@ impl CoupledSolver for Tracers {
         FieldMask::of(&[Field::Velocity])
     }
     fn outputs(&self) -> FieldMask {
-        if self.two_way {
-            FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce])
-        } else {
-            FieldMask::EMPTY
-        }
+        if self.two_way { FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]) } else { FieldMask::EMPTY }
     }
     fn diagnostic_names(&self) -> &'static [&'static str] {
         &["mean_z", "mean_u"]
@@ -150,10 +133,7 @@ impl CoupledSolver for Tracers {
         Ok(())
     }
     fn advance(&mut self, step: u64, _t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
-        let g = self
-            .grid
-            .clone()
-            .ok_or_else(|| SolverError::new(step, "grid", u64::MAX, f64::NAN, "no grid"))?;
+        let g = self.grid.clone().ok_or_else(|| SolverError::new(step, "grid", u64::MAX, f64::NAN, "no grid"))?;
         let (z_lo, z_hi) = (g.z[0], g.z[g.nz() - 1]);
         let h = dt;
         let decay = (-h / self.p.tau).exp();
@@ -209,17 +189,9 @@ impl CoupledSolver for Tracers {
     }
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
         if bytes.len() != 6 * 8 * self.p.n {
-            return Err(SolverError::new(
-                0,
-                "checkpoint",
-                u64::MAX,
-                bytes.len() as f64,
-                "wrong length",
-            ));
+            return Err(SolverError::new(0, "checkpoint", u64::MAX, bytes.len() as f64, "wrong length"));
         }
-        let mut vals = bytes
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
+        let mut vals = bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
         for a in &mut self.s {
             for v in a.iter_mut() {
                 *v = vals.next().expect("length checked");
@@ -267,29 +239,13 @@ fn run() -> Result<()> {
         .unwrap_or(toml::Value::Table(Default::default()));
     let p: Params = section.try_into().context("[particles.external]")?;
     if !(p.tau > 0.0) || p.n == 0 {
-        bail!(
-            "[particles.external]: tau must be > 0 and n >= 1 (tau = {}, n = {})",
-            p.tau,
-            p.n
-        );
+        bail!("[particles.external]: tau must be > 0 and n >= 1 (tau = {}, n = {})", p.tau, p.n);
     }
-    let two_way = scene
-        .get("coupling")
-        .and_then(|c| c.get("two_way"))
-        .and_then(|v| v.as_bool())
-        .unwrap_or(false);
+    let two_way = scene.get("coupling").and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
     let with_peer = scene.contains_key("fluid");
-    let mut solver = Tracers {
-        p,
-        two_way,
-        grid: None,
-        s: Default::default(),
-        drag: Default::default(),
-    };
+    let mut solver = Tracers { p, two_way, grid: None, s: Default::default(), drag: Default::default() };
     // Scene hash: the same FNV-1a of the effective scene text that the coupler computes.
-    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    });
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
     let opts = transport::serve::ServeOptions {
         prefix: transport::RunPrefix::parse(&cli.prefix)?,
         scene_hash: hash,

@@ -1,0 +1,102 @@
+//! Shared helpers of the end-to-end tests: the binaries under test, scratch directories,
+//! scene files, and the independent Python MCAP reader.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn coupler() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_coupler-e2e"))
+}
+
+pub fn tracers() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_stokes-tracers"))
+}
+
+/// A fresh scratch directory per test.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bedload-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A one-way scene: prescribed log-law flow, the external Stokes-tracer particle solver.
+pub fn tracer_scene(steps: u64, scheme: &str, tau: f64) -> String {
+    format!(
+        r#"
+[run]
+steps = {steps}
+dt = 1e-3
+scheme = "{scheme}"
+timeout = 20.0
+
+[executables]
+particle = "{exe}"
+
+[fluid]
+backend = "prescribed"
+[fluid.prescribed]
+profile = "log_law"
+nodes = [24, 12, 25]
+
+[particles]
+backend = "external"
+needs = ["u"]
+[particles.external]
+n = 500
+tau = {tau}
+"#,
+        exe = tracers().display()
+    )
+}
+
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+pub fn run_coupler(args: &[&str]) -> Output {
+    Command::new(coupler()).args(args).output().expect("coupler starts")
+}
+
+pub fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// Runs a Python script with the `mcap` package (installing it if missing) and returns its
+/// stdout; the reader is independent of this project's code.
+pub fn python_mcap(script: &str, args: &[&str]) -> String {
+    let has = Command::new("python3").args(["-c", "import mcap"]).status().map(|s| s.success()).unwrap_or(false);
+    if !has {
+        let ok = Command::new("python3")
+            .args(["-m", "pip", "install", "--quiet", "mcap"])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
+        assert!(ok, "the Python `mcap` package is needed (pip install mcap)");
+    }
+    let o = Command::new("python3").arg("-c").arg(script).args(args).output().expect("python3 runs");
+    assert!(o.status.success(), "python reader failed: {}", text(&o));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Per topic: the sorted list of `step` values (field streams: from the 32-byte header;
+/// JSON streams: the `step` key), read with the Python `mcap` package.
+pub const STEPS_BY_TOPIC: &str = r#"
+import sys, json, struct
+from mcap.reader import make_reader
+steps = {}
+with open(sys.argv[1], "rb") as f:
+    r = make_reader(f)
+    for schema, channel, message in r.iter_messages():
+        if channel.message_encoding == "json":
+            s = json.loads(message.data)["step"]
+        else:
+            s = struct.unpack_from("<Q", message.data, 0)[0]
+        steps.setdefault(channel.topic, []).append(s)
+    meta = {m.name: sorted(m.metadata.keys()) for m in r.iter_metadata()}
+print(json.dumps({"steps": steps, "meta": meta}))
+"#;

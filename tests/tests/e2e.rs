@@ -1,0 +1,243 @@
+//! Multi-process end-to-end tests: the real coupler executable, real solver processes, real
+//! iceoryx2 shared memory, real MCAP files read back by an independent reader.
+
+mod common;
+
+use common::*;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[test]
+fn coupled_run_records_every_stream_at_every_step() {
+    let dir = scratch("record");
+    let scene = write(&dir, "scene.toml", &tracer_scene(30, "sequential", 0.02));
+    let out = dir.join("out");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let json: serde_json::Value =
+        serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[out.join("run.mcap").to_str().unwrap()])).unwrap();
+    let steps = |t: &str| -> Vec<u64> {
+        json["steps"][t]
+            .as_array()
+            .unwrap_or_else(|| panic!("topic {t} missing"))
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect()
+    };
+    // Streams published every step 0..=30 (step 0 = initial outputs at init).
+    let every: Vec<u64> = (0..=30).collect();
+    assert_eq!(steps("fluid/fields"), every);
+    assert_eq!(steps("particle/state"), every);
+    assert_eq!(steps("fluid/grid"), vec![0]);
+    // Status: ready, init, 30 advances, stopped; control: init, 30 advances, stop.
+    assert_eq!(steps("status/fluid").len(), 33);
+    assert_eq!(steps("status/particle").len(), 33);
+    assert_eq!(steps("control").len(), 1 + 2 * 30 + 1);
+    let meta = json["meta"]["bedload"].as_array().unwrap();
+    for key in ["scene", "git_commit", "schema_version", "crate_versions", "scene_hash"] {
+        assert!(meta.iter().any(|k| k == key), "metadata lacks {key}");
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 30);
+    for k in ["wall", "fluid", "particle", "coupling", "recording"] {
+        assert!(summary["per_step"][k].as_f64().unwrap() >= 0.0, "summary per_step.{k}");
+    }
+}
+
+#[test]
+fn replay_reproduces_both_solvers_and_catches_a_changed_parameter() {
+    let dir = scratch("replay");
+    let scene = write(&dir, "scene.toml", &tracer_scene(25, "sequential", 0.02));
+    let out = dir.join("out");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mcap = out.join("run.mcap");
+    let tracers = tracers();
+    let o =
+        run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "particle", "--solver", tracers.to_str().unwrap()]);
+    assert!(o.status.success(), "particle replay: {}", text(&o));
+    assert!(text(&o).contains("identical"), "{}", text(&o));
+    let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "fluid"]);
+    assert!(o.status.success(), "fluid replay: {}", text(&o));
+    // One parameter changed (τ) must be caught at the first step it affects.
+    let changed = write(&dir, "changed.toml", &tracer_scene(25, "sequential", 0.021));
+    let o = run_coupler(&[
+        "replay",
+        mcap.to_str().unwrap(),
+        "--drive",
+        "particle",
+        "--solver",
+        tracers.to_str().unwrap(),
+        "--scene",
+        changed.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(t.contains("first divergence at step 1: particle/state"), "{t}");
+}
+
+#[test]
+fn one_way_coupling_is_identical_in_both_schemes() {
+    // One-way: the fluid never reads the particles, so Jacobi and Gauss–Seidel consume the
+    // same fields(n) — the recordings must agree bit for bit; the time per step differs.
+    let dir = scratch("schemes");
+    let mut states = Vec::new();
+    for scheme in ["sequential", "parallel"] {
+        let scene = write(&dir, &format!("{scheme}.toml"), &tracer_scene(40, scheme, 0.02));
+        let out = dir.join(scheme);
+        let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let s: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        println!(
+            "{scheme}: {:.3} ms per step (coupling {:.3} ms)",
+            1e3 * s["per_step"]["wall"].as_f64().unwrap(),
+            1e3 * s["per_step"]["coupling"].as_f64().unwrap()
+        );
+        states.push(
+            coupler::record::read_all(&out.join("run.mcap"))
+                .unwrap()
+                .into_iter()
+                .filter(|m| m.0 == "particle/state")
+                .map(|m| m.2)
+                .collect::<Vec<_>>(),
+        );
+    }
+    assert_eq!(states[0].len(), 41);
+    assert!(states[0] == states[1], "one-way sequential and parallel runs differ");
+}
+
+/// The child of `parent` serving `role`, found through /proc.
+fn solver_pid(parent: u32, role: &str) -> Option<u32> {
+    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;
+    children.split_whitespace().filter_map(|p| p.parse().ok()).find(|pid: &u32| {
+        std::fs::read(format!("/proc/{pid}/cmdline"))
+            .map(|c| String::from_utf8_lossy(&c).replace('\0', " ").contains(&format!("--role {role}")))
+            .unwrap_or(false)
+    })
+}
+
+#[test]
+fn sigkill_of_either_solver_stops_the_run_cleanly() {
+    for role in ["particle", "fluid"] {
+        let dir = scratch(&format!("kill-{role}"));
+        let scene = write(&dir, "scene.toml", &tracer_scene(1_000_000, "sequential", 0.02));
+        let out = dir.join("out");
+        let child = Command::new(coupler())
+            .args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Let it step for a while, then kill the solver.
+        let t0 = Instant::now();
+        let pid = loop {
+            if let Some(pid) = solver_pid(child.id(), role) {
+                break pid;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(10), "no {role} solver appeared");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        std::thread::sleep(Duration::from_millis(700));
+        let killed = Instant::now();
+        assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+        let coupler_pid = child.id();
+        let o = child.wait_with_output().unwrap();
+        let took = killed.elapsed();
+        let t = text(&o);
+        assert!(!o.status.success(), "{role}: coupler must fail: {t}");
+        assert!(took < Duration::from_secs(5), "{role}: coupler took {took:?} to stop");
+        assert!(t.contains(&format!("the {role} solver")) && t.contains("SIGKILL") && t.contains("step "), "{t}");
+        assert!(!t.contains("panicked"), "{t}");
+        // The other solver is gone too, and the recording is readable up to the last step.
+        let other = if role == "fluid" { "particle" } else { "fluid" };
+        assert!(solver_pid(coupler_pid, other).is_none());
+        let stale: Vec<_> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&format!("bl{coupler_pid}x")))
+            .collect();
+        assert!(stale.is_empty(), "{role}: stale shared memory left: {stale:?}");
+        let json: serde_json::Value =
+            serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[out.join("run.mcap").to_str().unwrap()])).unwrap();
+        assert!(json["steps"]["control"].as_array().unwrap().len() > 10, "{role}: recording too short");
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert!(summary["error"].as_str().unwrap().contains(role));
+    }
+    // A rerun on the same machine works: no stale shared memory in the way.
+    let dir = scratch("kill-rerun");
+    let scene = write(&dir, "scene.toml", &tracer_scene(5, "sequential", 0.02));
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", dir.join("out").to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    let dir = scratch("concurrent");
+    let children: Vec<_> = [0.02, 0.03]
+        .iter()
+        .enumerate()
+        .map(|(i, tau)| {
+            let scene = write(&dir, &format!("s{i}.toml"), &tracer_scene(60, "parallel", *tau));
+            let out = dir.join(format!("out{i}"));
+            Command::new(coupler())
+                .args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+                .output_async()
+        })
+        .collect();
+    for (i, c) in children.into_iter().enumerate() {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "run {i}: {}", text(&o));
+    }
+    // Each recording is its own: replaying run 0's particle solver reproduces it exactly.
+    let o = run_coupler(&[
+        "replay",
+        dir.join("out0/run.mcap").to_str().unwrap(),
+        "--drive",
+        "particle",
+        "--solver",
+        tracers().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+trait SpawnOutput {
+    fn output_async(&mut self) -> std::process::Child;
+}
+
+impl SpawnOutput for Command {
+    fn output_async(&mut self) -> std::process::Child {
+        self.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    }
+}
+
+#[test]
+fn bad_scene_files_give_one_clear_message() {
+    let dir = scratch("bad");
+    let cases = [
+        ("syntax", "[run\nsteps = 1", "TOML parse error"),
+        ("unknown", "[run]\nstepz = 1\n[fluid]\nbackend = 'prescribed'", "unknown field `stepz`"),
+        ("type", "[run]\nsteps = 'many'\n[fluid]\nbackend = 'prescribed'", "invalid type"),
+        (
+            "range",
+            "[run]\ndt = 0.0\n[fluid]\nbackend = 'prescribed'",
+            "invalid `run.dt` = 0: allowed a finite value > 0",
+        ),
+        (
+            "nested",
+            "[fluid]\nbackend = 'prescribed'\n[fluid.prescribed]\nnodes = [1, 4, 4]",
+            "fluid.prescribed.nodes[0]",
+        ),
+    ];
+    for (name, body, expect) in cases {
+        let p = write(&dir, &format!("{name}.toml"), body);
+        let o = run_coupler(&["run", p.to_str().unwrap(), "--out", dir.join(name).to_str().unwrap()]);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {t}");
+        assert!(t.contains(expect), "{name}: expected `{expect}` in: {t}");
+        assert!(!t.contains("panicked"), "{name}: {t}");
+    }
+    let o = run_coupler(&["run", dir.join("missing.toml").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("cannot read scene file"), "{}", text(&o));
+}
