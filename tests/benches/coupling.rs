@@ -1,0 +1,84 @@
+//! Coupling benchmarks (not timed tests): handshake round trip, coupling and recording
+//! overhead, on real processes. Run: `cargo bench -p bedload-tests --bench coupling`.
+//! Prints markdown rows for BENCHMARKS.md.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn coupler() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_coupler-e2e"))
+}
+
+fn tracers() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_stokes-tracers"))
+}
+
+/// Runs a scene, returns its summary.json.
+fn run(dir: &Path, name: &str, scene: &str) -> serde_json::Value {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, scene).unwrap();
+    let out = dir.join(name);
+    let o = Command::new(coupler())
+        .args(["run", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn scene(steps: u64, scheme: &str, nodes: [usize; 3], particles: Option<usize>, fields_every: u64) -> String {
+    let mut s = format!(
+        "[run]\nsteps = {steps}\ndt = 1e-4\nscheme = \"{scheme}\"\n[record]\nfields_every = {fields_every}\nstate_every = {fields_every}\n\
+         [fluid]\nbackend = \"prescribed\"\n[fluid.prescribed]\nprofile = \"log_law\"\nnodes = {nodes:?}\n"
+    );
+    if let Some(n) = particles {
+        s += &format!(
+            "[executables]\nparticle = \"{}\"\n[particles]\nbackend = \"external\"\nneeds = [\"u\"]\n[particles.external]\nn = {n}\n",
+            tracers().display()
+        );
+    }
+    s
+}
+
+fn ms(v: &serde_json::Value, k: &str) -> f64 {
+    1e3 * v["per_step"][k].as_f64().unwrap()
+}
+
+fn main() {
+    let dir = std::env::temp_dir().join(format!("bedload-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    println!("| case | steps | ms/step | fluid | particle | coupling | recording |");
+    println!("|---|---|---|---|---|---|---|");
+    let row = |name: &str, s: &serde_json::Value| {
+        println!(
+            "| {name} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            s["steps"],
+            ms(s, "wall"),
+            ms(s, "fluid"),
+            ms(s, "particle"),
+            ms(s, "coupling"),
+            ms(s, "recording")
+        )
+    };
+    // Round trip coupler → solver → coupler with (almost) no work: the handshake cost.
+    let s = run(&dir, "rt1", &scene(4000, "sequential", [2, 2, 2], None, 1));
+    row("round trip, fluid only (2³ nodes)", &s);
+    let s = run(&dir, "rt2", &scene(4000, "sequential", [2, 2, 2], Some(1), 1));
+    row("round trip, fluid + particle, sequential", &s);
+    let s = run(&dir, "rt2p", &scene(4000, "parallel", [2, 2, 2], Some(1), 1));
+    row("round trip, fluid + particle, parallel", &s);
+    // A large scene: 1.05 M nodes × u (3 comps) = 25 MB per fields sample, 1e5 particles.
+    let big = [128, 64, 129];
+    let rec = run(&dir, "big-rec", &scene(20, "sequential", big, Some(100_000), 1));
+    row("1.06 M nodes, 1e5 particles, all recorded", &rec);
+    let norec = run(&dir, "big-norec", &scene(20, "sequential", big, Some(100_000), 1_000_000));
+    row("1.06 M nodes, 1e5 particles, fields not recorded", &norec);
+    let mb = rec["record"]["bytes"].as_f64().unwrap() / 1e6 / rec["steps"].as_f64().unwrap();
+    println!(
+        "\nrecording: {mb:.1} MB/step; wall with/without = {:.3}/{:.3} ms per step ({:+.1} %)",
+        ms(&rec, "wall"),
+        ms(&norec, "wall"),
+        100.0 * (ms(&rec, "wall") / ms(&norec, "wall") - 1.0)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
