@@ -97,12 +97,8 @@ fn launch(scene: &Scene) -> Result<Launch> {
 
 fn serve(role: Role, prefix: &str, scene: &PathBuf, timeout: f64, checkpoint_dir: Option<PathBuf>) -> Result<()> {
     let scene = Scene::load(scene)?;
-    let threads = match role {
-        Role::Fluid => scene.threads.fluid,
-        Role::Particle => scene.threads.particle,
-    };
+    let (mut solver, threads) = crate::roles::build(&scene, role)?;
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
-    let mut solver = crate::roles::build(&scene, role)?;
     let opts = transport::serve::ServeOptions {
         prefix: transport::RunPrefix::parse(prefix)?,
         scene_hash: scene.hash(),

@@ -69,10 +69,10 @@ pub struct Summary {
 /// The roles a scene runs.
 pub fn roles(scene: &Scene) -> Vec<Role> {
     let mut r = Vec::new();
-    if scene.fluid.is_some() {
+    if scene.has_fluid() {
         r.push(Role::Fluid);
     }
-    if scene.particles.is_some() {
+    if scene.has_particles() {
         r.push(Role::Particle);
     }
     r
@@ -81,7 +81,7 @@ pub fn roles(scene: &Scene) -> Vec<Role> {
 /// The field streams of a scene (only those its models use).
 pub fn streams(scene: &Scene) -> Vec<Stream> {
     let mut s = Vec::new();
-    if scene.fluid.is_some() && scene.particles.is_some() {
+    if scene.has_fluid() && scene.has_particles() {
         s.push(Stream::FluidGrid);
         if !scene.fluid_outputs().is_empty() {
             s.push(Stream::FluidFields);
@@ -90,7 +90,7 @@ pub fn streams(scene: &Scene) -> Vec<Stream> {
             s.push(Stream::ParticleFeedback);
         }
     }
-    if scene.particles.is_some() {
+    if scene.has_particles() {
         s.push(Stream::ParticleState);
     }
     s

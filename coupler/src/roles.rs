@@ -1,34 +1,39 @@
 //! Builds the solver core for a role from the effective scene (what `coupler serve` runs).
 
-use crate::scene::{FluidBackend, ParticleBackend, Scene};
+use crate::scene::Scene;
 use fluid_proc::prescribed::PrescribedFlow;
+use particle_proc::role::ParticleRole;
 use schemas::ParamError;
 use schemas::solver::{CoupledSolver, Role};
 
-/// The in-process solver for `role`, as the scene configures it.
-pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamError> {
+/// The in-process solver for `role`, as the scene configures it, and its thread budget.
+pub fn build(scene: &Scene, role: Role) -> Result<(Box<dyn CoupledSolver>, usize), ParamError> {
     match role {
         Role::Fluid => {
-            let f = scene.fluid.as_ref().ok_or_else(|| ParamError::new("fluid", "absent", "a [fluid] section"))?;
-            match f.backend {
-                FluidBackend::Prescribed => Ok(Box::new(
-                    PrescribedFlow::new(f.prescribed.clone(), scene.fluid_outputs())
-                        .map_err(|e| e.within("fluid.prescribed"))?,
-                )),
+            if let Some(p) = &scene.prescribed_flow {
+                let flow =
+                    PrescribedFlow::new(p.clone(), scene.fluid_outputs()).map_err(|e| e.within("prescribed_flow"))?;
+                return Ok((Box::new(flow), 1));
             }
+            if scene.fluid.is_some() {
+                return Err(ParamError::new("fluid", "sem", "[prescribed_flow] until the SEM process role is wired"));
+            }
+            Err(ParamError::new("fluid", "absent", "a [fluid] or [prescribed_flow] section"))
         }
         Role::Particle => {
-            let p = scene
-                .particles
-                .as_ref()
-                .ok_or_else(|| ParamError::new("particles", "absent", "a [particles] section"))?;
-            match p.backend {
-                ParticleBackend::External => Err(ParamError::new(
-                    "particles.backend",
-                    "external",
-                    "an in-process backend here; an external solver runs as its own executable",
-                )),
+            if let Some(p) = scene.particles() {
+                let role =
+                    ParticleRole::from_params(&p).map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
+                return Ok((Box::new(role), p.threads.max(1)));
             }
+            if scene.external_particles.is_some() {
+                return Err(ParamError::new(
+                    "external_particles",
+                    "present",
+                    "an executable of its own (executables.particle), not the coupler",
+                ));
+            }
+            Err(ParamError::new("particles", "absent", "a [particles] section"))
         }
     }
 }

@@ -1,11 +1,17 @@
-//! The scene file (TOML): types, defaults (written once, here) and the one validation pass
-//! (DESIGN.md, "Determinism, checkpoints, errors").
+//! The scene file (TOML): types, defaults (written once, here and in the solvers' parameter
+//! types) and the one validation pass (DESIGN.md, "Determinism, checkpoints, errors").
 //!
-//! Every table denies unknown keys. Errors name the key path, the value and the allowed range.
+//! Sections: `[run]`, `[record]`, `[executables]`, `[coupling]`, and the solvers: the fluid is
+//! `[fluid]` (the SEM, [`FluidParams`]) or `[prescribed_flow]` (an analytic flow,
+//! [`PrescribedParams`]); the particles are `[particles]` (the DEM, [`ParticleParams`]) or
+//! `[external_particles]` (another executable, `executables.particle`, whose keys are passed
+//! through). Every table denies unknown keys; errors name the key path, value and range.
 //! The *effective* scene — after defaults, with the coupling field set resolved from the
 //! chosen models — is what the solver processes read and what the recording stores.
 
+use fluid_proc::params::FluidParams;
 use fluid_proc::prescribed::PrescribedParams;
+use particle_proc::params::ParticleParams;
 use schemas::error::check;
 use schemas::{Field, FieldMask, ParamError};
 use serde::{Deserialize, Serialize};
@@ -40,7 +46,7 @@ pub enum Scheme {
 pub struct RunParams {
     /// Coupling steps (default 100).
     pub steps: u64,
-    /// Coupling time step Δt (default 5e-4).
+    /// Coupling (fluid) time step Δt (default 5e-4).
     pub dt: f64,
     /// Coupling scheme (default sequential).
     pub scheme: Scheme,
@@ -72,20 +78,6 @@ impl Default for RecordParams {
     }
 }
 
-/// Thread budget of each solver process (its rayon pool size).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Threads {
-    pub fluid: usize,
-    pub particle: usize,
-}
-
-impl Default for Threads {
-    fn default() -> Self {
-        Self { fluid: 1, particle: 1 }
-    }
-}
-
 /// Executables for the solver roles; by default the coupler runs itself in that role.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -108,39 +100,19 @@ pub struct CouplingParams {
     pub two_way: Option<bool>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FluidBackend {
-    /// A steady analytic flow ([`fluid_proc::prescribed`]).
-    Prescribed,
-}
-
+/// `[external_particles]`: another executable in the particle role.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FluidSection {
-    pub backend: FluidBackend,
+pub struct ExternalParticles {
+    /// Fluid fields it needs (names of [`Field`]).
     #[serde(default)]
-    pub prescribed: PrescribedParams,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ParticleBackend {
-    /// Another executable speaking the schema (`executables.particle`); its own settings
-    /// live in `[particles.external]`, which the coupler passes through unread.
-    External,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ParticleSection {
-    pub backend: ParticleBackend,
-    /// Fields this solver needs (for external solvers; the DEM states its own).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub needs: Option<Vec<String>>,
-    /// Settings of an external solver, passed through.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub external: Option<toml::Table>,
+    pub needs: Vec<String>,
+    /// Whether it feeds φ and f_pf back (default false).
+    #[serde(default)]
+    pub two_way: bool,
+    /// Its own settings, passed through unread.
+    #[serde(default)]
+    pub settings: toml::Table,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -151,15 +123,25 @@ pub struct Scene {
     #[serde(default)]
     pub record: RecordParams,
     #[serde(default)]
-    pub threads: Threads,
-    #[serde(default)]
     pub executables: Executables,
     #[serde(default)]
     pub coupling: CouplingParams,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fluid: Option<FluidSection>,
+    pub fluid: Option<FluidParams>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub particles: Option<ParticleSection>,
+    pub prescribed_flow: Option<PrescribedParams>,
+    /// The DEM's `[particles]` table, kept as written (typed and validated in
+    /// [`Scene::parse`]; see [`Scene::particles`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub particles: Option<toml::Table>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub external_particles: Option<ExternalParticles>,
+}
+
+/// The DEM section, typed (for the errors with line and column that `toml` gives).
+#[derive(Deserialize)]
+struct TypedParticles {
+    particles: Option<ParticleParams>,
 }
 
 fn parse_field(key: &str, name: &str) -> Result<Field, ParamError> {
@@ -169,16 +151,27 @@ fn parse_field(key: &str, name: &str) -> Result<Field, ParamError> {
         .ok_or_else(|| ParamError::new(key, name, "one of u, grad_p, omega, du_dt, phi, f_pf"))
 }
 
+fn parse_fields(key: &str, names: &[String]) -> Result<FieldMask, ParamError> {
+    names.iter().enumerate().try_fold(FieldMask::EMPTY, |m, (i, n)| Ok(m.with(parse_field(&format!("{key}[{i}]"), n)?)))
+}
+
 fn fluid_fields() -> FieldMask {
     FieldMask::of(&[Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration])
+}
+
+/// The fields the DEM's enabled models read, and whether it feeds back.
+fn dem_needs(p: &ParticleParams) -> Result<(FieldMask, bool), ParamError> {
+    let cfg = p.validate().map_err(|e| e.within("particles"))?;
+    Ok((cfg.model.fluid_fields(), cfg.model.coupling == particle_proc::params::Coupling::TwoWay))
 }
 
 impl Scene {
     /// Parses and validates; `origin` names the source in messages.
     pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
-        let scene: Scene = toml::from_str(text)
-            .map_err(|e| SceneError::Parse { origin: origin.to_string(), message: e.to_string() })?;
-        scene.validated().map_err(|error| SceneError::Invalid { origin: origin.to_string(), error })
+        let perr = |e: toml::de::Error| SceneError::Parse { origin: origin.to_string(), message: e.to_string() };
+        let scene: Scene = toml::from_str(text).map_err(perr)?;
+        let dem = toml::from_str::<TypedParticles>(text).map_err(perr)?.particles;
+        scene.validated(dem.as_ref()).map_err(|error| SceneError::Invalid { origin: origin.to_string(), error })
     }
 
     pub fn load(path: &Path) -> Result<Self, SceneError> {
@@ -187,92 +180,100 @@ impl Scene {
         Self::parse(&text, &path.display().to_string())
     }
 
+    /// The DEM parameters (`None` without a `[particles]` section).
+    pub fn particles(&self) -> Option<ParticleParams> {
+        let t = self.particles.as_ref()?;
+        Some(toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse"))
+    }
+
     /// The one validation pass; resolves the coupling field set.
-    fn validated(mut self) -> Result<Self, ParamError> {
+    fn validated(mut self, dem: Option<&ParticleParams>) -> Result<Self, ParamError> {
         let r = &self.run;
-        check::int_in("run.steps", r.steps as i64, 0, i64::MAX)?;
         check::positive("run.dt", r.dt)?;
         check::int_in("run.substeps", r.substeps as i64, 1, 100_000)?;
         check::in_closed("run.timeout", r.timeout, 0.1, 86_400.0)?;
         check::int_in("record.fields_every", self.record.fields_every as i64, 1, i64::MAX)?;
-        check::int_in("threads.fluid", self.threads.fluid as i64, 1, 1024)?;
-        check::int_in("threads.particle", self.threads.particle as i64, 1, 1024)?;
-        if self.fluid.is_none() && self.particles.is_none() {
-            return Err(ParamError::new("fluid", "absent", "a [fluid] or a [particles] section (or both)"));
+        check::int_in("record.state_every", self.record.state_every as i64, 1, i64::MAX)?;
+        if self.fluid.is_some() && self.prescribed_flow.is_some() {
+            return Err(ParamError::new("prescribed_flow", "present", "absent when [fluid] is given (one fluid)"));
+        }
+        if self.particles.is_some() && self.external_particles.is_some() {
+            return Err(ParamError::new("external_particles", "present", "absent when [particles] is given"));
         }
         if let Some(f) = &self.fluid {
-            match f.backend {
-                FluidBackend::Prescribed => f.prescribed.validate().map_err(|e| e.within("fluid.prescribed"))?,
-            }
+            f.validate()?;
         }
-        let (needs, two_way_default) = match &self.particles {
-            None => (FieldMask::EMPTY, false),
-            Some(p) => {
-                if p.backend == ParticleBackend::External && self.executables.particle.is_none() {
+        if let Some(p) = &self.prescribed_flow {
+            p.validate().map_err(|e| e.within("prescribed_flow"))?;
+        }
+        let has_fluid = self.fluid.is_some() || self.prescribed_flow.is_some();
+        let (needs, feeds_back) = match (dem, &self.external_particles) {
+            (Some(p), _) => dem_needs(p)?,
+            (None, Some(x)) => {
+                if self.executables.particle.is_none() {
                     return Err(ParamError::new(
                         "executables.particle",
                         "absent",
-                        "a path: particles.backend = \"external\" needs an executable",
+                        "a path: [external_particles] runs another executable",
                     ));
                 }
-                let mut m = FieldMask::EMPTY;
-                for (i, n) in p.needs.iter().flatten().enumerate() {
-                    m = m.with(parse_field(&format!("particles.needs[{i}]"), n)?);
-                }
-                (m, true)
+                (parse_fields("external_particles.needs", &x.needs)?, x.two_way)
             }
+            (None, None) if !has_fluid => {
+                return Err(ParamError::new("fluid", "absent", "a fluid ([fluid] or [prescribed_flow]) or particles"));
+            }
+            (None, None) => (FieldMask::EMPTY, false),
         };
         let fields = match &self.coupling.fields {
-            Some(names) => {
-                let mut m = FieldMask::EMPTY;
-                for (i, n) in names.iter().enumerate() {
-                    m = m.with(parse_field(&format!("coupling.fields[{i}]"), n)?);
-                }
-                m
-            }
-            None => needs,
+            Some(names) => parse_fields("coupling.fields", names)?,
+            None if has_fluid => needs,
+            None => FieldMask::EMPTY,
         };
         if fields.0 & !fluid_fields().0 != 0 {
+            let allowed = format!("a subset of {:?}", fluid_fields());
+            return Err(ParamError::new("coupling.fields", format!("{fields:?}"), allowed));
+        }
+        if !has_fluid && !needs.is_empty() {
             return Err(ParamError::new(
-                "coupling.fields",
-                format!("{fields:?}"),
-                format!("a subset of {:?}", fluid_fields()),
+                "fluid",
+                "absent",
+                format!("a fluid: the particle models need {needs:?} (or a dry model)"),
             ));
         }
-        if self.fluid.is_none() && !fields.is_empty() {
-            return Err(ParamError::new("coupling.fields", format!("{fields:?}"), "empty without a [fluid] section"));
+        if needs.0 & !fields.0 != 0 {
+            return Err(ParamError::new("coupling.fields", format!("{fields:?}"), format!("to include {needs:?}")));
         }
-        let fluid_takes_feedback = self.fluid.as_ref().is_some_and(|f| f.backend != FluidBackend::Prescribed);
-        let two_way = self.coupling.two_way.unwrap_or(two_way_default && fluid_takes_feedback);
-        if two_way && (self.fluid.is_none() || self.particles.is_none()) {
-            return Err(ParamError::new(
-                "coupling.two_way",
-                true,
-                "false unless both [fluid] and [particles] are present",
-            ));
-        }
-        if two_way && matches!(self.fluid.as_ref().map(|f| f.backend), Some(FluidBackend::Prescribed)) {
+        let two_way = self.coupling.two_way.unwrap_or(feeds_back && self.fluid.is_some());
+        if two_way && self.fluid.is_none() {
             return Err(ParamError::new(
                 "coupling.two_way",
                 true,
-                "false with fluid.backend = \"prescribed\" (a prescribed flow takes no feedback)",
+                "false without the SEM [fluid] (nothing takes feedback)",
             ));
         }
-        self.coupling = CouplingParams {
-            fields: Some(fields.fields().map(|f| f.name().to_string()).collect()),
-            two_way: Some(two_way),
-        };
+        if two_way && !feeds_back {
+            return Err(ParamError::new("coupling.two_way", true, "false: the particle model feeds nothing back"));
+        }
+        let names = fields.fields().map(|f| f.name().to_string()).collect();
+        self.coupling = CouplingParams { fields: Some(names), two_way: Some(two_way) };
         Ok(self)
     }
 
     /// The fields the fluid publishes (resolved).
     pub fn fluid_outputs(&self) -> FieldMask {
-        let names = self.coupling.fields.as_deref().unwrap_or_default();
-        FieldMask::of(&names.iter().filter_map(|n| parse_field("coupling.fields", n).ok()).collect::<Vec<_>>())
+        parse_fields("coupling.fields", self.coupling.fields.as_deref().unwrap_or_default()).unwrap_or_default()
     }
 
     pub fn two_way(&self) -> bool {
         self.coupling.two_way.unwrap_or(false)
+    }
+
+    pub fn has_fluid(&self) -> bool {
+        self.fluid.is_some() || self.prescribed_flow.is_some()
+    }
+
+    pub fn has_particles(&self) -> bool {
+        self.particles.is_some() || self.external_particles.is_some()
     }
 
     /// The effective scene as TOML (what the processes read and the recording stores).
@@ -305,15 +306,16 @@ mod tests {
 
     #[test]
     fn bad_scenes_name_the_key() {
-        assert!(err("[run]\nsteps = 1\nbogus = 2\n[fluid]\nbackend='prescribed'").contains("unknown field `bogus`"));
-        assert!(err("[run]\ndt = -1.0\n[fluid]\nbackend='prescribed'").contains("invalid `run.dt` = -1"));
-        assert!(err("[run]\ndt = 'x'\n[fluid]\nbackend='prescribed'").contains("invalid type"));
-        assert!(
-            err("[fluid]\nbackend='prescribed'\n[fluid.prescribed]\nnodes=[1,2,2]")
-                .contains("fluid.prescribed.nodes[0]")
-        );
-        assert!(err("[run]\n").contains("[fluid] or a [particles]"));
-        assert!(err("[fluid]\nbackend='prescribed'\n[coupling]\nfields=['phi']").contains("coupling.fields"));
-        assert!(err("[fluid\n").contains("scene test"));
+        let flow = "[prescribed_flow]\nprofile = 'laminar'\n";
+        assert!(err(&format!("[run]\nsteps = 1\nbogus = 2\n{flow}")).contains("unknown field `bogus`"));
+        assert!(err(&format!("[run]\ndt = -1.0\n{flow}")).contains("invalid `run.dt` = -1"));
+        assert!(err(&format!("[run]\ndt = 'x'\n{flow}")).contains("invalid type"));
+        assert!(err("[prescribed_flow]\nnodes=[1,2,2]").contains("prescribed_flow.nodes[0]"));
+        assert!(err("[run]\n").contains("a fluid"));
+        assert!(err(&format!("{flow}[coupling]\nfields=['phi']")).contains("coupling.fields"));
+        assert!(err("[run\n").contains("scene test"));
+        assert!(err("[fluid]\norder = 1").contains("fluid.order"));
+        assert!(err("[particles]\n[particles.collision]\ne_n = 1.5").contains("particles.collision.e_n"));
+        assert!(err("[particles]\n[particles.collision]\nbogus = 1").contains("unknown field `bogus`"));
     }
 }

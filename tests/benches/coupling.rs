@@ -29,11 +29,11 @@ fn run(dir: &Path, name: &str, scene: &str) -> serde_json::Value {
 fn scene(steps: u64, scheme: &str, nodes: [usize; 3], particles: Option<usize>, fields_every: u64) -> String {
     let mut s = format!(
         "[run]\nsteps = {steps}\ndt = 1e-4\nscheme = \"{scheme}\"\n[record]\nfields_every = {fields_every}\nstate_every = {fields_every}\n\
-         [fluid]\nbackend = \"prescribed\"\n[fluid.prescribed]\nprofile = \"log_law\"\nnodes = {nodes:?}\n"
+         [prescribed_flow]\nprofile = \"log_law\"\nnodes = {nodes:?}\n"
     );
     if let Some(n) = particles {
         s += &format!(
-            "[executables]\nparticle = \"{}\"\n[particles]\nbackend = \"external\"\nneeds = [\"u\"]\n[particles.external]\nn = {n}\n",
+            "[executables]\nparticle = \"{}\"\n[external_particles]\nneeds = [\"u\"]\n[external_particles.settings]\nn = {n}\n",
             tracers().display()
         );
     }

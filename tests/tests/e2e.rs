@@ -216,18 +216,11 @@ fn bad_scene_files_give_one_clear_message() {
     let dir = scratch("bad");
     let cases = [
         ("syntax", "[run\nsteps = 1", "TOML parse error"),
-        ("unknown", "[run]\nstepz = 1\n[fluid]\nbackend = 'prescribed'", "unknown field `stepz`"),
-        ("type", "[run]\nsteps = 'many'\n[fluid]\nbackend = 'prescribed'", "invalid type"),
-        (
-            "range",
-            "[run]\ndt = 0.0\n[fluid]\nbackend = 'prescribed'",
-            "invalid `run.dt` = 0: allowed a finite value > 0",
-        ),
-        (
-            "nested",
-            "[fluid]\nbackend = 'prescribed'\n[fluid.prescribed]\nnodes = [1, 4, 4]",
-            "fluid.prescribed.nodes[0]",
-        ),
+        ("unknown", "[run]\nstepz = 1\n[prescribed_flow]", "unknown field `stepz`"),
+        ("type", "[run]\nsteps = 'many'\n[prescribed_flow]", "invalid type"),
+        ("range", "[run]\ndt = 0.0\n[prescribed_flow]", "invalid `run.dt` = 0: allowed a finite value > 0"),
+        ("nested", "[prescribed_flow]\nnodes = [1, 4, 4]", "prescribed_flow.nodes[0]"),
+        ("dem", "[particles.collision]\ne_n = 0.0", "invalid `particles.collision.e_n` = 0"),
     ];
     for (name, body, expect) in cases {
         let p = write(&dir, &format!("{name}.toml"), body);

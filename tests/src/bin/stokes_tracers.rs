@@ -8,7 +8,7 @@
 //! x ← x + v∞ h + (v − v∞) τ (1 − e^(−h/τ)), v∞ = u − w_s e_z. Periodic in x, y; the walls
 //! stop a particle (z clamped, w = 0). Two-way: φ and f_pf = (m/τ)(v∞ − v)… deposited at
 //! the nearest node, divided by its quadrature weight (conservative by construction).
-//! Settings in the scene's `[particles.external]`: n, tau, w_s, seed, z0, z1 (release band).
+//! Settings in the scene's `[external_particles.settings]`: n, tau, w_s, seed, z0, z1 (release band).
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -233,16 +233,16 @@ fn run() -> Result<()> {
     let text = std::fs::read_to_string(&cli.scene).with_context(|| format!("reading {}", cli.scene.display()))?;
     let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
     let section = scene
-        .get("particles")
-        .and_then(|p| p.get("external"))
+        .get("external_particles")
+        .and_then(|p| p.get("settings"))
         .cloned()
-        .unwrap_or(toml::Value::Table(Default::default()));
-    let p: Params = section.try_into().context("[particles.external]")?;
+        .context("the scene has no [external_particles.settings] table")?;
+    let p: Params = section.try_into().context("[external_particles.settings]")?;
     if !(p.tau > 0.0) || p.n == 0 {
-        bail!("[particles.external]: tau must be > 0 and n >= 1 (tau = {}, n = {})", p.tau, p.n);
+        bail!("[external_particles.settings]: tau must be > 0 and n >= 1 (tau = {}, n = {})", p.tau, p.n);
     }
     let two_way = scene.get("coupling").and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
-    let with_peer = scene.contains_key("fluid");
+    let with_peer = scene.contains_key("fluid") || scene.contains_key("prescribed_flow");
     let mut solver = Tracers { p, two_way, grid: None, s: Default::default(), drag: Default::default() };
     // Scene hash: the same FNV-1a of the effective scene text that the coupler computes.
     let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));

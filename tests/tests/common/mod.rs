@@ -35,16 +35,13 @@ timeout = 20.0
 [executables]
 particle = "{exe}"
 
-[fluid]
-backend = "prescribed"
-[fluid.prescribed]
+[prescribed_flow]
 profile = "log_law"
 nodes = [24, 12, 25]
 
-[particles]
-backend = "external"
+[external_particles]
 needs = ["u"]
-[particles.external]
+[external_particles.settings]
 n = 500
 tau = {tau}
 "#,
