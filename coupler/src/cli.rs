@@ -47,6 +47,12 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// Print every derived number of a scene (Ga, θ_cr, Θ/θ_cr, t_c, Δt limits, grid points…).
+    Explain {
+        scene: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Drive one solver with a recording's inputs; compare its streams with the recording bit
     /// for bit. Exit status 0 only when identical.
     Replay {
@@ -136,6 +142,15 @@ pub fn main() -> ExitCode {
                 1e3 * p.recording,
                 out.join("run.mcap").display()
             );
+            Ok(())
+        })(),
+        Cmd::Explain { scene, json } => (|| {
+            let scene = load(&scene)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&crate::explain::explain(&scene))?);
+            } else {
+                print!("{}", crate::explain::explain_text(&scene));
+            }
             Ok(())
         })(),
         Cmd::Replay { recording, drive, solver, scene, json } => (|| {

@@ -2,6 +2,7 @@
 //! MCAP recording and replay, and the analysis of recordings (DESIGN.md).
 
 pub mod cli;
+pub mod explain;
 pub mod handshake;
 pub mod plane;
 pub mod record;
