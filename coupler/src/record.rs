@@ -47,10 +47,23 @@ pub fn field_bytes(header: &FieldHeader, payload: &[f64]) -> Vec<u8> {
     v.extend_from_slice(&header.schema_version.to_le_bytes());
     v.extend_from_slice(&header.field_mask.to_le_bytes());
     v.extend_from_slice(&header.n_nodes.to_le_bytes());
+    extend_le(&mut v, payload);
+    v
+}
+
+/// Appends `payload` as little-endian bytes: one copy on little-endian machines.
+fn extend_le(v: &mut Vec<u8>, payload: &[f64]) {
+    #[cfg(target_endian = "little")]
+    {
+        // SAFETY: f64 has no padding and every byte pattern is a valid u8; the slice covers
+        // exactly the payload's memory, which outlives this borrow.
+        let bytes = unsafe { std::slice::from_raw_parts(payload.as_ptr().cast::<u8>(), std::mem::size_of_val(payload)) };
+        v.extend_from_slice(bytes);
+    }
+    #[cfg(not(target_endian = "little"))]
     for x in payload {
         v.extend_from_slice(&x.to_le_bytes());
     }
-    v
 }
 
 /// Inverse of [`field_bytes`].
