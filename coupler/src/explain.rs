@@ -19,7 +19,6 @@ pub fn explain(scene: &Scene) -> Value {
     put("steps", json!(scene.run.steps));
     put("simulated_time", json!(scene.run.dt * scene.run.steps as f64));
     put("scheme", json!(format!("{:?}", scene.run.scheme).to_lowercase()));
-    put("substeps", json!(scene.run.substeps));
     put("processes", json!(roles(scene).iter().map(|r| r.name()).collect::<Vec<_>>()));
     put("streams", json!(streams(scene).iter().map(|s| s.name()).collect::<Vec<_>>()));
     put("coupling_fields", json!(scene.coupling.fields));

@@ -6,7 +6,7 @@ use crate::plane::{Plane, RunError, bit, control_json, serve_args, status_json};
 use crate::record::{Entry, RecordStats, Recorder, field_bytes};
 use crate::scene::{Scene, Scheme};
 use schemas::solver::Role;
-use schemas::wire::{Command, Control, PUBLISH_STATE, Status, StatusKind};
+use schemas::wire::{Command, Control, PUBLISH_BED, PUBLISH_STATE, Status, StatusKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -92,6 +92,9 @@ pub fn streams(scene: &Scene) -> Vec<Stream> {
     }
     if scene.has_particles() {
         s.push(Stream::ParticleState);
+        if scene.has_fluid() {
+            s.push(Stream::BedStats);
+        }
     }
     s
 }
@@ -133,7 +136,12 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     topics.extend(streams.iter().map(|s| s.name()));
     let recorder = Recorder::start(&out.join("run.mcap"), crate::metadata(scene), &topics)?;
 
-    let mut plane = Plane::open(&prefix, scene.hash(), &roles, Duration::from_secs_f64(scene.run.timeout))?;
+    let mut plane = Plane::open(
+        &prefix,
+        scene.hash(),
+        &roles,
+        (Duration::from_secs_f64(scene.run.timeout), Duration::from_secs_f64(scene.run.setup_timeout)),
+    )?;
     let mut subs = Vec::new();
     for &s in &streams {
         let svc = plane.endpoint.field_service(s).map_err(|cause| RunError::Transport { step: 0, cause })?;
@@ -144,7 +152,13 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             Role::Fluid => &launch.fluid,
             Role::Particle => &launch.particle,
         };
-        let args = serve_args(r, &prefix, &scene_path, scene.run.timeout, launch.checkpoint_dir.as_ref());
+        let args = serve_args(
+            r,
+            &prefix,
+            &scene_path,
+            scene.run.timeout.max(scene.run.setup_timeout),
+            launch.checkpoint_dir.as_ref(),
+        );
         plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
     }
 
@@ -193,12 +207,11 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
 impl Coupling<'_> {
     fn control(&self, command: Command, targets: u32, step: u64, input_step: u64) -> Control {
         let out_step = if command == Command::Advance { step + 1 } else { step };
-        let every = self.scene.record.state_every;
         Control {
             command: command as u32,
             targets,
-            substeps: self.scene.run.substeps,
-            flags: if out_step % every == 0 { PUBLISH_STATE } else { 0 },
+            flags: (if out_step % self.scene.record.state_every == 0 { PUBLISH_STATE } else { 0 })
+                | (if out_step % self.scene.record.bed_every == 0 { PUBLISH_BED } else { 0 }),
             step,
             input_step,
             time: step as f64 * self.scene.run.dt,
@@ -249,7 +262,11 @@ impl Coupling<'_> {
             while let Some(sample) = sub.receive().map_err(|cause| RunError::Transport { step, cause })? {
                 let h = *sample.user_header();
                 let scheduled = h.step % self.scene.record.fields_every == 0;
-                if scheduled || sub.name() == Stream::FluidGrid.name() || sub.name() == Stream::ParticleState.name() {
+                // Only the full fields are on `fields_every`; the grid, the state and the bed
+                // statistics have their own schedules (on the solver side).
+                if scheduled
+                    || sub.name() != Stream::FluidFields.name() && sub.name() != Stream::ParticleFeedback.name()
+                {
                     let data = field_bytes(&h, sample.payload());
                     drop(sample);
                     self.recorder.record(Entry { topic: sub.name(), sim_time: h.time, data })?;

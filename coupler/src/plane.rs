@@ -80,7 +80,7 @@ pub fn serve_args(
 pub fn control_json(c: &Control) -> serde_json::Value {
     let command = Command::from_u32(c.command).map(|k| format!("{k:?}").to_lowercase()).unwrap_or_default();
     serde_json::json!({
-        "command": command, "targets": c.targets, "substeps": c.substeps, "flags": c.flags,
+        "command": command, "targets": c.targets, "flags": c.flags,
         "step": c.step, "input_step": c.input_step, "time": c.time, "dt": c.dt,
     })
 }
@@ -91,7 +91,6 @@ pub fn control_from_json(v: &serde_json::Value) -> Option<Control> {
     Some(Control {
         command,
         targets: v["targets"].as_u64()? as u32,
-        substeps: v["substeps"].as_u64()? as u32,
         flags: v["flags"].as_u64()? as u32,
         step: v["step"].as_u64()?,
         input_step: v["input_step"].as_u64()?,
@@ -122,7 +121,9 @@ pub struct Plane {
     control: MessagePublisher<Control>,
     status: Vec<(Role, MessageSubscriber<Status>, Waker)>,
     pub supervisor: Supervisor,
+    /// Longest wait for a step's status, and for the solvers to start.
     pub timeout: Duration,
+    pub setup_timeout: Duration,
 }
 
 impl std::fmt::Debug for Plane {
@@ -134,7 +135,12 @@ impl std::fmt::Debug for Plane {
 impl Plane {
     /// Creates the coupler's ports for `roles` (before any solver starts, so that theirs
     /// find ours: NOTES trap 6).
-    pub fn open(prefix: &RunPrefix, scene_hash: u64, roles: &[Role], timeout: Duration) -> Result<Self, RunError> {
+    pub fn open(
+        prefix: &RunPrefix,
+        scene_hash: u64,
+        roles: &[Role],
+        (timeout, setup_timeout): (Duration, Duration),
+    ) -> Result<Self, RunError> {
         let at0 = |cause| RunError::Transport { step: 0, cause };
         let endpoint = Endpoint::join(prefix, "coupler", scene_hash).map_err(at0)?;
         let waiter = Waiter::new(&endpoint, Wake::Coupler).map_err(at0)?;
@@ -145,7 +151,7 @@ impl Plane {
             let sub = MessageSubscriber::new(&svc, format!("status/{r}")).map_err(at0)?;
             status.push((r, sub, Waker::new(&endpoint, Wake::Solver(r)).map_err(at0)?));
         }
-        Ok(Self { endpoint, waiter, control, status, supervisor: Supervisor::default(), timeout })
+        Ok(Self { endpoint, waiter, control, status, supervisor: Supervisor::default(), timeout, setup_timeout })
     }
 
     /// Targets bits of every solver of the run.
@@ -174,15 +180,16 @@ impl Plane {
         kind: StatusKind,
         step: u64,
     ) -> Result<Vec<(Role, Status)>, (RunError, Vec<(Role, Status)>)> {
+        let wait = if kind == StatusKind::Ready { self.setup_timeout } else { self.timeout };
         let mut pending = targets;
         let mut got = Vec::new();
         let what = format!("{kind:?} at step {step}");
         while pending != 0 {
-            let Plane { endpoint, waiter, status, supervisor, timeout, .. } = self;
+            let Plane { endpoint, waiter, status, supervisor, .. } = self;
             let mut died = None;
             let next = waiter.until(
                 &what,
-                *timeout,
+                wait,
                 || {
                     for (r, sub, _) in status.iter() {
                         if pending & bit(*r) != 0 {

@@ -57,7 +57,8 @@ fn extend_le(v: &mut Vec<u8>, payload: &[f64]) {
     {
         // SAFETY: f64 has no padding and every byte pattern is a valid u8; the slice covers
         // exactly the payload's memory, which outlives this borrow.
-        let bytes = unsafe { std::slice::from_raw_parts(payload.as_ptr().cast::<u8>(), std::mem::size_of_val(payload)) };
+        let bytes =
+            unsafe { std::slice::from_raw_parts(payload.as_ptr().cast::<u8>(), std::mem::size_of_val(payload)) };
         v.extend_from_slice(bytes);
     }
     #[cfg(not(target_endian = "little"))]

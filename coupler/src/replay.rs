@@ -7,7 +7,7 @@ use crate::plane::{Plane, RunError, bit, control_from_json, serve_args};
 use crate::record::{field_bytes, parse_field_bytes, read_all, read_metadata};
 use crate::scene::Scene;
 use schemas::FieldMask;
-use schemas::solver::{Role, STATE_LAYOUT};
+use schemas::solver::{BED_LAYOUT, Role, STATE_LAYOUT};
 use schemas::wire::{Command, FieldHeader, StatusKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -59,6 +59,9 @@ fn locate(stream: Stream, h: &FieldHeader, i: usize) -> (String, u64) {
     let (comp, index) = (i / n, (i % n) as u64);
     if stream == Stream::ParticleState {
         return (STATE_LAYOUT.get(comp).unwrap_or(&"?").to_string(), index);
+    }
+    if stream == Stream::BedStats {
+        return (BED_LAYOUT.get(comp).unwrap_or(&"?").to_string(), index);
     }
     if stream == Stream::FluidGrid {
         return ("grid".to_string(), i as u64);
@@ -140,14 +143,22 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         }
     }
     let all_streams = streams(&recorded_scene);
-    let fed: Vec<Stream> = all_streams.iter().copied().filter(|s| s.publisher() != role).collect();
+    // What the driven solver consumes: the grid and fields, or the feedback.
+    let consumed = [Stream::FluidGrid, Stream::FluidFields, Stream::ParticleFeedback];
+    let fed: Vec<Stream> =
+        all_streams.iter().copied().filter(|s| s.publisher() != role && consumed.contains(s)).collect();
     let checked: Vec<Stream> = all_streams.iter().copied().filter(|s| s.publisher() == role).collect();
 
     std::fs::create_dir_all(&opts.work).map_err(|e| ioerr(&e))?;
     let scene_path = opts.work.join("scene.toml");
     std::fs::write(&scene_path, scene.to_toml()).map_err(|e| ioerr(&e))?;
     let prefix = RunPrefix::unique();
-    let mut plane = Plane::open(&prefix, scene.hash(), &[role], Duration::from_secs_f64(scene.run.timeout))?;
+    let mut plane = Plane::open(
+        &prefix,
+        scene.hash(),
+        &[role],
+        (Duration::from_secs_f64(scene.run.timeout), Duration::from_secs_f64(scene.run.setup_timeout)),
+    )?;
     let at0 = |cause| RunError::Transport { step: 0, cause };
     let mut publishers = BTreeMap::new();
     for &s in &fed {
@@ -168,7 +179,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         Some(cmd) if !cmd.is_empty() => (PathBuf::from(&cmd[0]), cmd[1..].to_vec()),
         _ => (std::env::current_exe().map_err(|e| ioerr(&e))?, Vec::new()),
     };
-    args.extend(serve_args(role, &prefix, &scene_path, scene.run.timeout, None));
+    args.extend(serve_args(role, &prefix, &scene_path, scene.run.timeout.max(scene.run.setup_timeout), None));
     plane.supervisor.spawn(role, &exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
 
     let mut report = ReplayReport {
@@ -210,7 +221,7 @@ fn drive(
         for (stream, (publisher, last)) in publishers.iter_mut() {
             let want = match (command, *stream) {
                 (Command::Init, Stream::FluidGrid) => Some(0),
-                (Command::Advance, s) if s != Stream::FluidGrid && s != Stream::ParticleState => Some(ctl.input_step),
+                (Command::Advance, Stream::FluidFields | Stream::ParticleFeedback) => Some(ctl.input_step),
                 _ => None,
             };
             let Some(want) = want.filter(|w| *last != Some(*w)) else {

@@ -50,15 +50,17 @@ pub struct RunParams {
     pub dt: f64,
     /// Coupling scheme (default sequential).
     pub scheme: Scheme,
-    /// DEM sub-steps per coupling step (default 1).
-    pub substeps: u32,
-    /// Longest wait, in seconds, for any process before the run is stopped (default 60).
+    /// Longest wait, in seconds, for any process during a step before the run is stopped
+    /// (default 60).
     pub timeout: f64,
+    /// Longest wait, in seconds, for the solvers to start (bed generation, mesh set-up)
+    /// (default 600).
+    pub setup_timeout: f64,
 }
 
 impl Default for RunParams {
     fn default() -> Self {
-        Self { steps: 100, dt: 5e-4, scheme: Scheme::Sequential, substeps: 1, timeout: 60.0 }
+        Self { steps: 100, dt: 5e-4, scheme: Scheme::Sequential, timeout: 60.0, setup_timeout: 600.0 }
     }
 }
 
@@ -70,11 +72,13 @@ pub struct RecordParams {
     pub fields_every: u64,
     /// Publish and record `particle/state` every this many steps (default 1).
     pub state_every: u64,
+    /// Publish and record `bed/stats` (bed elevation, flux) every this many steps (default 1).
+    pub bed_every: u64,
 }
 
 impl Default for RecordParams {
     fn default() -> Self {
-        Self { fields_every: 1, state_every: 1 }
+        Self { fields_every: 1, state_every: 1, bed_every: 1 }
     }
 }
 
@@ -190,10 +194,11 @@ impl Scene {
     fn validated(mut self, dem: Option<&ParticleParams>) -> Result<Self, ParamError> {
         let r = &self.run;
         check::positive("run.dt", r.dt)?;
-        check::int_in("run.substeps", r.substeps as i64, 1, 100_000)?;
         check::in_closed("run.timeout", r.timeout, 0.1, 86_400.0)?;
+        check::in_closed("run.setup_timeout", r.setup_timeout, 0.1, 86_400.0)?;
         check::int_in("record.fields_every", self.record.fields_every as i64, 1, i64::MAX)?;
         check::int_in("record.state_every", self.record.state_every as i64, 1, i64::MAX)?;
+        check::int_in("record.bed_every", self.record.bed_every as i64, 1, i64::MAX)?;
         if self.fluid.is_some() && self.prescribed_flow.is_some() {
             return Err(ParamError::new("prescribed_flow", "present", "absent when [fluid] is given (one fluid)"));
         }

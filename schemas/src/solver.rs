@@ -107,7 +107,20 @@ pub trait CoupledSolver {
 
     /// Writes the `particle/state` payload (`state_len` values).
     fn write_state(&self, _out: &mut [f64]) {}
+
+    /// Length of the `bed/stats` payload (0: none; known once the grid is set): the
+    /// [`BED_LAYOUT`] arrays over the grid's x–y nodes, index `i + nx j`.
+    fn bed_stats_len(&self) -> usize {
+        0
+    }
+
+    /// Writes the `bed/stats` payload (`bed_stats_len` values).
+    fn write_bed_stats(&mut self, _out: &mut [f64]) {}
 }
+
+/// Layout of the `bed/stats` stream: bed elevation z_b (φ = 0.1) and the flux q (eq. 45),
+/// each an array over the x–y nodes (the header's `n_nodes` holds nx·ny).
+pub const BED_LAYOUT: [&str; 4] = ["z_b", "q_x", "q_y", "q_z"];
 
 /// Layout of the `particle/state` stream: x, y, z, u, v, w, ω_x, ω_y, ω_z, each an array
 /// over the particles (the header's `n_nodes` holds the particle count, `field_mask` 0).

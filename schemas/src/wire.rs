@@ -39,6 +39,8 @@ impl Command {
 
 /// [`Control::flags`] bit: publish `particle/state` after this command.
 pub const PUBLISH_STATE: u32 = 1;
+/// [`Control::flags`] bit: publish `bed/stats` after this command.
+pub const PUBLISH_BED: u32 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("bedload::Control"))]
@@ -47,9 +49,7 @@ pub struct Control {
     pub command: u32,
     /// Which solvers the command is for: bit `1 << role` (`Role::Fluid` = 0, `Role::Particle` = 1).
     pub targets: u32,
-    /// DEM sub-steps per coupling step.
-    pub substeps: u32,
-    /// [`PUBLISH_STATE`]: also publish `particle/state` after this command.
+    /// [`PUBLISH_STATE`], [`PUBLISH_BED`]: also publish those streams after this command.
     pub flags: u32,
     /// The step being taken: from `time` to `time + dt` (Advance), or the current step.
     pub step: u64,

@@ -10,7 +10,7 @@ use crate::ports::{FieldPublisher, FieldSubscriber, MessagePublisher, MessageSub
 use crate::services::{Endpoint, RunPrefix, Stream, Wake};
 use crate::wait::{Waiter, Waker};
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
-use schemas::wire::{Command, Control, FieldHeader, PUBLISH_STATE, Status, StatusKind, text};
+use schemas::wire::{Command, Control, FieldHeader, PUBLISH_BED, PUBLISH_STATE, Status, StatusKind, text};
 use schemas::{CouplingGrid, FieldsMut, FieldsRef, NodeFields};
 use std::time::{Duration, Instant};
 
@@ -60,6 +60,7 @@ struct Shell<'a> {
     grid_out: Option<FieldPublisher>,
     output: Option<FieldPublisher>,
     state: Option<FieldPublisher>,
+    bed: Option<FieldPublisher>,
 }
 
 /// Joins the run, reports ready, and serves commands until `Stop`. `on_checkpoint` stores a
@@ -103,6 +104,7 @@ pub fn serve(
         grid_out: None,
         output: None,
         state: None,
+        bed: None,
     };
     shell.report(StatusKind::Ready, 0, 0.0, Diagnostics::default())?;
     shell.run(on_checkpoint)
@@ -247,27 +249,38 @@ impl Shell<'_> {
                 outputs.components() * n,
             )?);
         }
-        let n_state = self.solver.state_len();
-        if n_state > 0 {
-            let s = Stream::ParticleState;
-            self.state = Some(FieldPublisher::new(self.endpoint.field_service(s)?, s.name(), n_state)?);
+        for (stream, len) in
+            [(Stream::ParticleState, self.solver.state_len()), (Stream::BedStats, self.solver.bed_stats_len())]
+        {
+            if len > 0 {
+                let publisher = Some(FieldPublisher::new(self.endpoint.field_service(stream)?, stream.name(), len)?);
+                match stream {
+                    Stream::ParticleState => self.state = publisher,
+                    _ => self.bed = publisher,
+                }
+            }
         }
         self.publish(0, 0.0, ctl.flags)?;
         self.report(StatusKind::Done, 0, 0.0, Diagnostics::default())
     }
 
     fn publish(&mut self, step: u64, time: f64, flags: u32) -> Result<(), TransportError> {
+        let header = |n: usize| FieldHeader {
+            step,
+            time,
+            schema_version: schemas::SCHEMA_VERSION,
+            field_mask: 0,
+            n_nodes: n as u64,
+        };
         if let (Some(state), true) = (&self.state, flags & PUBLISH_STATE != 0) {
-            let n = state.len() / schemas::solver::STATE_LAYOUT.len();
-            let header =
-                FieldHeader { step, time, schema_version: schemas::SCHEMA_VERSION, field_mask: 0, n_nodes: n as u64 };
             let solver = &*self.solver;
-            state
-                .send_with(header, |p| {
-                    solver.write_state(p);
-                    Ok::<(), ()>(())
-                })?
-                .expect("infallible fill");
+            let n = state.len() / schemas::solver::STATE_LAYOUT.len();
+            state.send_with(header(n), |p| Ok::<(), ()>(solver.write_state(p)))?.expect("infallible fill");
+        }
+        if let (Some(bed), true) = (&self.bed, flags & PUBLISH_BED != 0) {
+            let solver = &mut *self.solver;
+            let n = bed.len() / schemas::solver::BED_LAYOUT.len();
+            bed.send_with(header(n), |p| Ok::<(), ()>(solver.write_bed_stats(p)))?.expect("infallible fill");
         }
         let Some(output) = &self.output else {
             return Ok(());
