@@ -7,7 +7,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 use schemas::solver::Role;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +39,12 @@ enum Cmd {
     /// Run a scene (the embedded default scene when none is given).
     Run {
         scene: Option<PathBuf>,
+        /// Restart from the checkpoints in this directory (`<role>-<step>.ckpt`)…
+        #[arg(long, requires = "from")]
+        restart: Option<PathBuf>,
+        /// …written at this step; the run continues to `run.steps`.
+        #[arg(long, requires = "restart")]
+        from: Option<u64>,
         /// Output directory: run.mcap, summary.json, scene.toml.
         #[arg(long, default_value = "runs/latest")]
         out: PathBuf,
@@ -70,18 +75,7 @@ enum Cmd {
         json: bool,
     },
     /// Serve one solver role of a run (started by `coupler run`; not for direct use).
-    Serve {
-        #[arg(long, value_enum)]
-        role: RoleArg,
-        #[arg(long)]
-        prefix: String,
-        #[arg(long)]
-        scene: PathBuf,
-        #[arg(long, default_value_t = 60.0)]
-        timeout: f64,
-        #[arg(long)]
-        checkpoint_dir: Option<PathBuf>,
-    },
+    Serve(transport::shell::ServeArgs),
 }
 
 fn load(scene: &Option<PathBuf>) -> Result<Scene> {
@@ -91,34 +85,29 @@ fn load(scene: &Option<PathBuf>) -> Result<Scene> {
     })
 }
 
-fn launch(scene: &Scene) -> Result<Launch> {
+fn launch(scene: &Scene, out: &std::path::Path) -> Result<Launch> {
     let me = std::env::current_exe().context("locating the coupler executable")?;
     let pick = |given: &Option<String>| given.as_ref().map(PathBuf::from).unwrap_or_else(|| me.clone());
     Ok(Launch {
         fluid: pick(&scene.executables.fluid),
         particle: pick(&scene.executables.particle),
-        checkpoint_dir: None,
+        checkpoint_dir: out.join("checkpoints"),
+        restart: None,
     })
 }
 
-fn serve(role: Role, prefix: &str, scene: &PathBuf, timeout: f64, checkpoint_dir: Option<PathBuf>) -> Result<()> {
-    let scene = Scene::load(scene)?;
+fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
+    let text = transport::shell::scene_text(args)?;
+    let scene = Scene::parse(&text, &args.scene.display().to_string())?;
+    let role = match args.role.as_str() {
+        "fluid" => Role::Fluid,
+        "particle" => Role::Particle,
+        other => anyhow::bail!("--role {other}: allowed fluid, particle"),
+    };
     let (mut solver, threads) = crate::roles::build(&scene, role)?;
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
-    let opts = transport::serve::ServeOptions {
-        prefix: transport::RunPrefix::parse(prefix)?,
-        scene_hash: scene.hash(),
-        timeout: Duration::from_secs_f64(timeout),
-        with_peer: handshake::roles(&scene).len() == 2,
-    };
-    let mut store = |step: u64, bytes: Vec<u8>| -> std::io::Result<()> {
-        let Some(dir) = &checkpoint_dir else {
-            return Err(std::io::Error::other("no --checkpoint-dir given"));
-        };
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join(format!("{}-{step:08}.ckpt", role.name())), bytes)
-    };
-    transport::serve::serve(solver.as_mut(), &opts, &mut store).with_context(|| format!("{role} solver"))?;
+    let with_peer = handshake::roles(&scene).len() == 2;
+    transport::shell::run(args, solver.as_mut(), &text, with_peer).with_context(|| format!("{role} solver"))?;
     Ok(())
 }
 
@@ -126,9 +115,10 @@ fn serve(role: Role, prefix: &str, scene: &PathBuf, timeout: f64, checkpoint_dir
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Cmd::Run { scene, out, quiet } => (|| {
+        Cmd::Run { scene, out, quiet, restart, from } => (|| {
             let scene = load(&scene)?;
-            let l = launch(&scene)?;
+            let mut l = launch(&scene, &out)?;
+            l.restart = restart.zip(from);
             let summary = handshake::run(&scene, &out, &l, !quiet)?;
             let p = &summary.per_step;
             println!(
@@ -174,9 +164,7 @@ pub fn main() -> ExitCode {
                 Some(d) => anyhow::bail!("{d}"),
             }
         })(),
-        Cmd::Serve { role, prefix, scene, timeout, checkpoint_dir } => {
-            serve(role.into(), &prefix, &scene, timeout, checkpoint_dir)
-        }
+        Cmd::Serve(args) => serve(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

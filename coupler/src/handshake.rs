@@ -18,8 +18,10 @@ use transport::{RunPrefix, Stream};
 pub struct Launch {
     pub fluid: PathBuf,
     pub particle: PathBuf,
-    /// Directory for checkpoints written on request.
-    pub checkpoint_dir: Option<PathBuf>,
+    /// Where the solvers write checkpoints (`record.checkpoint_every`).
+    pub checkpoint_dir: PathBuf,
+    /// Restart: the checkpoint directory and step to continue from.
+    pub restart: Option<(PathBuf, u64)>,
 }
 
 /// Time split as `summary.json` reports it (seconds).
@@ -116,6 +118,8 @@ struct Coupling<'a> {
     last_status: BTreeMap<String, Vec<f64>>,
     progress: bool,
     steps_done: u64,
+    /// First step (0, or the checkpoint's step on restart).
+    start: u64,
 }
 
 /// Runs a scene: spawns the solvers, drives the handshake, records to `out/run.mcap`,
@@ -152,13 +156,20 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             Role::Fluid => &launch.fluid,
             Role::Particle => &launch.particle,
         };
-        let args = serve_args(
+        let mut args = serve_args(
             r,
             &prefix,
             &scene_path,
             scene.run.timeout.max(scene.run.setup_timeout),
-            launch.checkpoint_dir.as_ref(),
+            Some(&launch.checkpoint_dir),
         );
+        if let Some((dir, step)) = &launch.restart {
+            let file = dir.join(transport::shell::checkpoint_name(r.name(), *step));
+            if !file.is_file() {
+                return Err(RunError::Io(format!("restart: no {r} checkpoint {}", file.display())));
+            }
+            args.extend(["--restore".into(), file.display().to_string()]);
+        }
         plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
     }
 
@@ -171,6 +182,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         last_status: BTreeMap::new(),
         progress,
         steps_done: 0,
+        start: launch.restart.as_ref().map_or(0, |r| r.1),
     };
     let mut result = c.drive();
     if let Err(e) = &result {
@@ -181,7 +193,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             result = Err(RunError::Io(problems.join("; ")));
         }
     }
-    let Coupling { recorder, mut timing, last_status, steps_done, plane, streams: subs, .. } = c;
+    let Coupling { recorder, mut timing, last_status, steps_done, plane, streams: subs, start, .. } = c;
     drop((plane, subs));
     if let Err(e) = prefix.clean_up() {
         eprintln!("coupler: warning: {e}");
@@ -193,7 +205,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         simulated_time: steps_done as f64 * scene.run.dt,
         scheme: format!("{:?}", scene.run.scheme).to_lowercase(),
         roles: roles.iter().map(|r| r.name().to_string()).collect(),
-        per_step: timing.per_step(steps_done),
+        per_step: timing.per_step(steps_done.saturating_sub(start)),
         totals: timing,
         record,
         last_status,
@@ -280,14 +292,15 @@ impl Coupling<'_> {
     /// The whole handshake; returns the number of steps completed.
     fn drive(&mut self) -> Result<u64, RunError> {
         let all = self.plane.all();
+        let start = self.start;
         self.await_status(all, StatusKind::Ready, 0)?;
-        self.send(self.control(Command::Init, all, 0, 0))?;
-        self.await_status(all, StatusKind::Done, 0)?;
+        self.send(self.control(Command::Init, all, start, start))?;
+        self.await_status(all, StatusKind::Done, start)?;
         let steps = self.scene.run.steps;
         let has = |r: Role| all & bit(r) != 0;
         let started = Instant::now();
         let mut last_print = Instant::now();
-        for step in 0..steps {
+        for step in start..steps {
             let t0 = Instant::now();
             let before = (self.timing.fluid, self.timing.particle, self.timing.recording);
             match self.scene.run.scheme {
@@ -308,6 +321,11 @@ impl Coupling<'_> {
                 }
             }
             self.steps_done = step + 1;
+            let every = self.scene.record.checkpoint_every;
+            if every > 0 && (step + 1) % every == 0 {
+                self.send(self.control(Command::Checkpoint, all, step + 1, step + 1))?;
+                self.await_status(all, StatusKind::Done, step + 1)?;
+            }
             let wall = t0.elapsed().as_secs_f64();
             let (fluid, particle) = (self.timing.fluid - before.0, self.timing.particle - before.1);
             let solvers = match self.scene.run.scheme {
@@ -317,7 +335,7 @@ impl Coupling<'_> {
             self.timing.coupling += (wall - solvers - (self.timing.recording - before.2)).max(0.0);
             if self.progress && (last_print.elapsed() > Duration::from_secs(1) || step + 1 == steps) {
                 last_print = Instant::now();
-                let rate = (step + 1) as f64 / started.elapsed().as_secs_f64();
+                let rate = (step + 1 - start) as f64 / started.elapsed().as_secs_f64();
                 let eta = (steps - step - 1) as f64 / rate;
                 let t = (step + 1) as f64 * self.scene.run.dt;
                 eprintln!("step {:>7}/{steps}  t = {t:.5}  {rate:.1} steps/s  ETA {eta:.0} s", step + 1);

@@ -179,7 +179,13 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         Some(cmd) if !cmd.is_empty() => (PathBuf::from(&cmd[0]), cmd[1..].to_vec()),
         _ => (std::env::current_exe().map_err(|e| ioerr(&e))?, Vec::new()),
     };
-    args.extend(serve_args(role, &prefix, &scene_path, scene.run.timeout.max(scene.run.setup_timeout), None));
+    args.extend(serve_args(
+        role,
+        &prefix,
+        &scene_path,
+        scene.run.timeout.max(scene.run.setup_timeout),
+        Some(&opts.work.join("checkpoints")),
+    ));
     plane.supervisor.spawn(role, &exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
 
     let mut report = ReplayReport {

@@ -74,11 +74,14 @@ pub struct RecordParams {
     pub state_every: u64,
     /// Publish and record `bed/stats` (bed elevation, flux) every this many steps (default 1).
     pub bed_every: u64,
+    /// Checkpoint both solvers every this many steps into `OUT/checkpoints` (default 0:
+    /// never); `coupler run --restart OUT/checkpoints --from STEP` continues from one.
+    pub checkpoint_every: u64,
 }
 
 impl Default for RecordParams {
     fn default() -> Self {
-        Self { fields_every: 1, state_every: 1, bed_every: 1 }
+        Self { fields_every: 1, state_every: 1, bed_every: 1, checkpoint_every: 0 }
     }
 }
 
@@ -289,7 +292,7 @@ impl Scene {
     /// FNV-1a of the effective scene: service attribute, so that processes of different
     /// scenes never connect.
     pub fn hash(&self) -> u64 {
-        self.to_toml().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+        schemas::scene_hash(&self.to_toml())
     }
 }
 

@@ -14,5 +14,11 @@ pub use error::ParamError;
 pub use fields::{Field, FieldMask, FieldsMut, FieldsRef, NodeFields};
 pub use grid::CouplingGrid;
 
+/// FNV-1a (64 bit) of an effective scene's text: a service attribute, so that processes
+/// started for different scenes never connect.
+pub fn scene_hash(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
 /// Version of the wire format; bumped on any change of a `#[repr(C)]` type or a field order.
 pub const SCHEMA_VERSION: u32 = 1;

@@ -14,6 +14,7 @@
 pub mod ports;
 pub mod serve;
 pub mod services;
+pub mod shell;
 pub mod wait;
 
 pub use services::{Endpoint, RunPrefix, Stream, Wake};

@@ -260,8 +260,9 @@ impl Shell<'_> {
                 }
             }
         }
-        self.publish(0, 0.0, ctl.flags)?;
-        self.report(StatusKind::Done, 0, 0.0, Diagnostics::default())
+        // Step 0, or the step of the checkpoint a restarted run continues from.
+        self.publish(ctl.step, ctl.time, ctl.flags)?;
+        self.report(StatusKind::Done, ctl.step, 0.0, Diagnostics::default())
     }
 
     fn publish(&mut self, step: u64, time: f64, flags: u32) -> Result<(), TransportError> {

@@ -15,23 +15,17 @@ use clap::Parser;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef};
 use serde::Deserialize;
-use std::path::PathBuf;
-use std::time::Duration;
 
 #[derive(Parser)]
 struct Cli {
-    /// Only `serve` is offered.
-    command: String,
-    #[arg(long)]
-    role: String,
-    #[arg(long)]
-    prefix: String,
-    #[arg(long)]
-    scene: PathBuf,
-    #[arg(long, default_value_t = 60.0)]
-    timeout: f64,
-    #[arg(long)]
-    checkpoint_dir: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(clap::Subcommand)]
+enum Cmd {
+    /// Serve the particle role of a run (the only command).
+    Serve(transport::shell::ServeArgs),
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -118,7 +112,9 @@ impl CoupledSolver for Tracers {
     fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
         let mut rng = self.p.seed;
         let zmax = grid.z[grid.nz() - 1];
-        for _ in 0..self.p.n {
+        // Seeded release, unless a checkpoint was restored.
+        let fresh = if self.s[0].is_empty() { self.p.n } else { 0 };
+        for _ in 0..fresh {
             self.s[0].push(uniform(&mut rng) * grid.lx);
             self.s[1].push(uniform(&mut rng) * grid.ly);
             self.s[2].push((self.p.z0 + (self.p.z1 - self.p.z0) * uniform(&mut rng)).min(zmax));
@@ -184,18 +180,18 @@ impl CoupledSolver for Tracers {
         }
         Ok(())
     }
+    /// Positions, velocities and the last drag (the feedback published after a restore
+    /// depends on it), little-endian.
     fn checkpoint(&self) -> Vec<u8> {
-        self.s.iter().flatten().flat_map(|v| v.to_le_bytes()).collect()
+        self.s.iter().chain(&self.drag).flatten().flat_map(|v| v.to_le_bytes()).collect()
     }
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
-        if bytes.len() != 6 * 8 * self.p.n {
+        if bytes.len() != 9 * 8 * self.p.n {
             return Err(SolverError::new(0, "checkpoint", u64::MAX, bytes.len() as f64, "wrong length"));
         }
         let mut vals = bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
-        for a in &mut self.s {
-            for v in a.iter_mut() {
-                *v = vals.next().expect("length checked");
-            }
+        for a in self.s.iter_mut().chain(&mut self.drag) {
+            *a = (0..self.p.n).map(|_| vals.next().expect("length checked")).collect();
         }
         Ok(())
     }
@@ -222,15 +218,8 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run() -> Result<()> {
-    let cli = Cli::parse();
-    if cli.command != "serve" || cli.role != "particle" {
-        bail!(
-            "usage: stokes-tracers serve --role particle --prefix P --scene FILE (got `{} --role {}`)",
-            cli.command,
-            cli.role
-        );
-    }
-    let text = std::fs::read_to_string(&cli.scene).with_context(|| format!("reading {}", cli.scene.display()))?;
+    let Cmd::Serve(args) = Cli::parse().command;
+    let text = transport::shell::scene_text(&args)?;
     let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
     let section = scene
         .get("external_particles")
@@ -244,19 +233,6 @@ fn run() -> Result<()> {
     let two_way = scene.get("coupling").and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
     let with_peer = scene.contains_key("fluid") || scene.contains_key("prescribed_flow");
     let mut solver = Tracers { p, two_way, grid: None, s: Default::default(), drag: Default::default() };
-    // Scene hash: the same FNV-1a of the effective scene text that the coupler computes.
-    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
-    let opts = transport::serve::ServeOptions {
-        prefix: transport::RunPrefix::parse(&cli.prefix)?,
-        scene_hash: hash,
-        timeout: Duration::from_secs_f64(cli.timeout),
-        with_peer,
-    };
-    let dir = cli.checkpoint_dir.clone();
-    let mut store = |step: u64, bytes: Vec<u8>| match &dir {
-        Some(d) => std::fs::write(d.join(format!("particle-{step:08}.ckpt")), bytes),
-        None => Err(std::io::Error::other("no --checkpoint-dir given")),
-    };
-    transport::serve::serve(&mut solver, &opts, &mut store)?;
+    transport::shell::run(&args, &mut solver, &text, with_peer)?;
     Ok(())
 }

@@ -1,0 +1,76 @@
+//! The process shell every solver executable shares: the `serve` arguments the coupler
+//! passes, restoring from a checkpoint, storing checkpoints, and [`serve`](crate::serve::serve).
+
+use crate::serve::{ServeOptions, serve};
+use crate::{RunPrefix, TransportError};
+use schemas::solver::CoupledSolver;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// `serve --role R --prefix P --scene FILE --timeout S [--checkpoint-dir D] [--restore F]`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// `fluid` or `particle`.
+    #[arg(long)]
+    pub role: String,
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// The effective scene (TOML) written by the coupler.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Longest wait for any message, seconds (a guard: the coupler owns the step timeouts).
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout: f64,
+    /// Where `checkpoint` commands write `<role>-<step>.ckpt`.
+    #[arg(long)]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// A checkpoint to restore before joining the run.
+    #[arg(long)]
+    pub restore: Option<PathBuf>,
+}
+
+/// Reads the scene text given on the command line (the hash covers exactly these bytes).
+pub fn scene_text(args: &ServeArgs) -> Result<String, TransportError> {
+    std::fs::read_to_string(&args.scene)
+        .map_err(|e| TransportError::Protocol { what: format!("reading the scene {}: {e}", args.scene.display()) })
+}
+
+/// Restores `solver` if asked to, then serves the run until `stop`. `scene_text` is the
+/// effective scene as read; `with_peer` whether the other solver takes part.
+pub fn run(
+    args: &ServeArgs,
+    solver: &mut dyn CoupledSolver,
+    scene_text: &str,
+    with_peer: bool,
+) -> Result<(), TransportError> {
+    if args.role != solver.role().name() {
+        return Err(TransportError::Protocol {
+            what: format!("--role {}: this executable serves the {} role", args.role, solver.role()),
+        });
+    }
+    if let Some(path) = &args.restore {
+        let bytes = std::fs::read(path)
+            .map_err(|e| TransportError::Protocol { what: format!("reading checkpoint {}: {e}", path.display()) })?;
+        solver.restore(&bytes).map_err(|error| TransportError::Solver { role: solver.role(), error })?;
+    }
+    let opts = ServeOptions {
+        prefix: RunPrefix::parse(&args.prefix)?,
+        scene_hash: schemas::scene_hash(scene_text),
+        timeout: Duration::from_secs_f64(args.timeout),
+        with_peer,
+    };
+    let role = solver.role();
+    let dir = args.checkpoint_dir.clone();
+    let mut store = |step: u64, bytes: Vec<u8>| -> std::io::Result<()> {
+        let dir = dir.as_ref().ok_or_else(|| std::io::Error::other("no --checkpoint-dir given"))?;
+        std::fs::create_dir_all(dir)?;
+        std::fs::write(dir.join(checkpoint_name(role.name(), step)), bytes)
+    };
+    serve(solver, &opts, &mut store)
+}
+
+/// File name of a role's checkpoint at `step`.
+pub fn checkpoint_name(role: &str, step: u64) -> String {
+    format!("{role}-{step:08}.ckpt")
+}
