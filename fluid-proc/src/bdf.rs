@@ -29,14 +29,7 @@ pub fn bdf(tau: &[f64]) -> Vec<f64> {
 /// `e_j = ℓ_j(t)` for the nodes `tau` (the previous times, newest first).
 pub fn ext(tau: &[f64], t: f64) -> Vec<f64> {
     let n = tau.len();
-    (0..n)
-        .map(|j| {
-            (0..n)
-                .filter(|&m| m != j)
-                .map(|m| (t - tau[m]) / (tau[j] - tau[m]))
-                .product()
-        })
-        .collect()
+    (0..n).map(|j| (0..n).filter(|&m| m != j).map(|m| (t - tau[m]) / (tau[j] - tau[m])).product()).collect()
 }
 
 #[cfg(test)]

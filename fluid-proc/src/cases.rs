@@ -13,9 +13,7 @@ fn solver(p: FluidParams) -> Result<FluidSolver, FluidError> {
 
 /// Max nodal |a − b| over the components given.
 fn max_err(a: &Vec3, b: &Vec3, comps: usize) -> f64 {
-    (0..comps)
-        .map(|c| a[c].iter().zip(&b[c]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max)
+    (0..comps).map(|c| a[c].iter().zip(&b[c]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)).fold(0.0, f64::max)
 }
 
 /// Least-squares slope of log(err) against log(h).
@@ -58,9 +56,7 @@ pub fn laminar_channel(order: usize, top: WallBc, steps: usize) -> Result<f64, F
     let exact = s.ops.mesh.sample(|_, _, z| crate::init::laminar_u(&cfg, z));
     let umax = exact.iter().cloned().fold(0.0, f64::max);
     let u = &s.state.u;
-    let err = (0..s.n())
-        .map(|q| (u[0][q] - exact[q]).abs().max(u[1][q].abs()).max(u[2][q].abs()))
-        .fold(0.0, f64::max);
+    let err = (0..s.n()).map(|q| (u[0][q] - exact[q]).abs().max(u[1][q].abs()).max(u[2][q].abs())).fold(0.0, f64::max);
     Ok(err / umax)
 }
 
@@ -121,11 +117,7 @@ pub fn flow2d_error(
     let mut s = solver(p)?;
     let m = s.ops.mesh.clone();
     let field = |t: f64| -> Vec3 {
-        [
-            m.sample(|x, y, _| flow.exact(x, y, t)[0]),
-            m.sample(|x, y, _| flow.exact(x, y, t)[1]),
-            vec![0.0; m.n_nodes()],
-        ]
+        [m.sample(|x, y, _| flow.exact(x, y, t)[0]), m.sample(|x, y, _| flow.exact(x, y, t)[1]), vec![0.0; m.n_nodes()]]
     };
     // exact start-up: the history u^{n−1}, u^{n−2} and their convective terms from the
     // exact solution, so that BDFk/EXTk runs at order k from the first step
@@ -156,9 +148,7 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
         top: WallBc::NoSlip,
         bdf_order: 3,
         dealias: true,
-        forcing: Forcing::PressureGradient {
-            g: [2.0 / re, 0.0, 0.0],
-        },
+        forcing: Forcing::PressureGradient { g: [2.0 / re, 0.0, 0.0] },
         initial: Initial::Rest,
         cfl_max: 0.8,
         ..Default::default()
@@ -182,9 +172,7 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
     s.set_history(&[0.0], vec![u0])?;
     let energy = |s: &FluidSolver| {
         let u = &s.state.u;
-        let e: Vec<f64> = (0..s.n())
-            .map(|q| (u[0][q] - base[q]).powi(2) + u[1][q].powi(2) + u[2][q].powi(2))
-            .collect();
+        let e: Vec<f64> = (0..s.n()).map(|q| (u[0][q] - base[q]).powi(2) + u[1][q].powi(2) + u[2][q].powi(2)).collect();
         s.ops.mesh.integrate(&e)
     };
     let n1 = (t1 / dt).round() as usize;
@@ -200,12 +188,14 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
     Ok((e2 / e1).ln() / (2.0 * (n2 - n1) as f64 * dt))
 }
 
-/// Manufactured volume fraction φ_f = 1 − a sin x (1 − cos t) (eq. 42), no forcing,
-/// free-slip walls: returns (max |∇·u − Q| / max |Q|, max |u − u_exact| / max |u_exact|)
-/// at t_end, where u_exact(x, t) = (C(t) + a cos x sin t)/φ_f solves the 1-D problem with
-/// zero mean momentum (C from ⟨u⟩ = 0).
+/// Manufactured volume fraction φ_f = 1 − 2b − b sin x (1 − cos t) ∈ [1 − 4b, 1 − 2b]
+/// (eq. 42; ∫φ_f dV is conserved, as it must be in a closed box), no forcing, free-slip
+/// walls: returns (max |∇·u − Q| / max |Q|, max |u − u_exact| / max |u_exact|) at t_end,
+/// where u_exact(x, t) = (C(t) − b cos x sin t)/φ_f solves ∂φ_f/∂t + ∂(φ_f u)/∂x = 0 with
+/// zero mean momentum (the 1-D flow is irrotational, so the pressure balances the rest;
+/// C(t) from ⟨u⟩ = 0).
 pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Result<(f64, f64), FluidError> {
-    let a = 0.2;
+    let a = 0.1;
     let p = FluidParams {
         re_tau: 10.0,
         lx: 2.0 * PI,
@@ -227,19 +217,13 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
     let mut s = solver(p)?;
     let m = s.ops.mesh.clone();
     let n = m.n_nodes();
-    let phi = |x: f64, t: f64| 1.0 - a * x.sin() * (1.0 - t.cos());
+    let phi = |x: f64, t: f64| 1.0 - 2.0 * a - a * x.sin() * (1.0 - t.cos());
     let zero = vec![0.0; n];
     let steps = (t_end / dt).round() as usize;
     for _ in 0..steps {
         let t = s.state.t + dt;
         let phi_f = m.sample(|x, _, _| phi(x, t));
-        s.advance(
-            dt,
-            Some(Coupling {
-                phi_f: &phi_f,
-                f_pf: [&zero, &zero, &zero],
-            }),
-        )?;
+        s.advance(dt, Some(Coupling { phi_f: &phi_f, f_pf: [&zero, &zero, &zero] }))?;
     }
     let t = s.state.t;
     // C(t) = −a sin t ⟨cos x/φ⟩/⟨1/φ⟩ by the periodic trapezoid rule (spectral accuracy)
@@ -250,13 +234,9 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
         s1 += x.cos() / phi(x, t);
         s2 += 1.0 / phi(x, t);
     }
-    let c = -a * t.sin() * s1 / s2;
-    let exact = m.sample(|x, _, _| (c + a * x.cos() * t.sin()) / phi(x, t));
-    let uerr = s.state.u[0]
-        .iter()
-        .zip(&exact)
-        .map(|(u, e)| (u - e).abs())
-        .fold(0.0, f64::max);
+    let c = a * t.sin() * s1 / s2;
+    let exact = m.sample(|x, _, _| (c - a * x.cos() * t.sin()) / phi(x, t));
+    let uerr = s.state.u[0].iter().zip(&exact).map(|(u, e)| (u - e).abs()).fold(0.0, f64::max);
     let umax = exact.iter().map(|v| v.abs()).fold(0.0, f64::max);
     // Q from the exact φ_f and the computed u: −(∂φ/∂t + u ∂φ/∂x)/φ
     let qv: Vec<f64> = (0..n)

@@ -18,43 +18,68 @@ pub struct Dealias {
     m: usize,
     /// GLL → GL interpolation, M × (N+1), row-major.
     j: Vec<f64>,
+    /// Its transpose, (N+1) × M.
+    jt: Vec<f64>,
+    /// The GLL derivative matrix and its transpose.
+    d: Vec<f64>,
+    dt: Vec<f64>,
     /// GL weights.
     wf: Vec<f64>,
 }
 
-/// `out[i + m (b + nb c)] = Σ_a A[i][a] in[a + na (b + nb c)]` then the same along the
-/// second and third index: the tensor-product map A⊗A⊗A from na³ to m³ values.
-fn tensor3(a: &[f64], m: usize, na: usize, input: &[f64], t1: &mut [f64], t2: &mut [f64], out: &mut [f64]) {
-    for c in 0..na {
-        for b in 0..na {
-            let src = &input[na * (b + na * c)..na * (b + 1 + na * c)];
-            let dst = &mut t1[m * (b + na * c)..m * (b + 1 + na * c)];
+/// Apply the m × n matrix `a` (row-major; `at` its n × m transpose) along direction `dir`
+/// of the 3-D array `input` of shape `dims` (x fastest); `out` has `dims[dir]` → m.
+fn along(a: &[f64], at: &[f64], m: usize, dims: [usize; 3], dir: usize, input: &[f64], out: &mut [f64]) {
+    let [n0, n1, n2] = dims;
+    let n = dims[dir];
+    match dir {
+        0 => {
+            for (src, dst) in input.chunks_exact(n0).zip(out.chunks_exact_mut(m)) {
+                dst.fill(0.0);
+                for (q, &v) in src.iter().enumerate() {
+                    let col = &at[q * m..(q + 1) * m];
+                    dst.iter_mut().zip(col).for_each(|(d, c)| *d += c * v);
+                }
+            }
+        }
+        1 => {
+            for k in 0..n2 {
+                for i in 0..m {
+                    let dst = &mut out[n0 * (i + m * k)..n0 * (i + 1 + m * k)];
+                    dst.fill(0.0);
+                    for q in 0..n1 {
+                        let w = a[i * n + q];
+                        let src = &input[n0 * (q + n1 * k)..n0 * (q + 1 + n1 * k)];
+                        dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
+                    }
+                }
+            }
+        }
+        _ => {
+            let plane = n0 * n1;
             for i in 0..m {
-                let row = &a[i * na..(i + 1) * na];
-                dst[i] = row.iter().zip(src).map(|(x, y)| x * y).sum();
+                let dst = &mut out[plane * i..plane * (i + 1)];
+                dst.fill(0.0);
+                for q in 0..n2 {
+                    let w = a[i * n + q];
+                    let src = &input[plane * q..plane * (q + 1)];
+                    dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
+                }
             }
         }
     }
-    for c in 0..na {
-        for jj in 0..m {
-            let dst = &mut t2[m * (jj + m * c)..m * (jj + 1 + m * c)];
-            dst.fill(0.0);
-            for b in 0..na {
-                let w = a[jj * na + b];
-                let src = &t1[m * (b + na * c)..m * (b + 1 + na * c)];
-                dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
-            }
-        }
-    }
-    for kk in 0..m {
-        let dst = &mut out[m * m * kk..m * m * (kk + 1)];
-        dst.fill(0.0);
-        for c in 0..na {
-            let w = a[kk * na + c];
-            let src = &t2[m * m * c..m * m * (c + 1)];
-            dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
-        }
-    }
+}
+
+/// The tensor-product map A⊗A⊗A from n³ to m³ values (t1, t2: scratch).
+#[allow(clippy::too_many_arguments)]
+fn tensor3(a: &[f64], at: &[f64], m: usize, n: usize, input: &[f64], t1: &mut [f64], t2: &mut [f64], out: &mut [f64]) {
+    along(a, at, m, [n, n, n], 0, input, &mut t1[..m * n * n]);
+    along(a, at, m, [m, n, n], 1, &t1[..m * n * n], &mut t2[..m * m * n]);
+    along(a, at, m, [m, m, n], 2, &t2[..m * m * n], out);
+}
+
+fn transpose(a: &[f64], rows: usize, cols: usize) -> Vec<f64> {
+    (0..cols).flat_map(|c| (0..rows).map(move |r| a[r * cols + c])).collect()
 }
 
 impl Dealias {
@@ -62,113 +87,76 @@ impl Dealias {
         let np = mesh.gll.np();
         let m = (3 * np).div_ceil(2);
         let (xf, wf) = gauss_legendre(m);
-        Self {
-            m,
-            j: interpolation_matrix(&mesh.gll.nodes, &xf),
-            wf,
-        }
+        let j = interpolation_matrix(&mesh.gll.nodes, &xf);
+        let jt = transpose(&j, m, np);
+        let d = mesh.gll.d.clone();
+        let dt = transpose(&d, np, np);
+        Self { m, j, jt, d, dt, wf }
     }
 
     /// N(u) = −(u·∇)u, over-integrated.
     pub fn convective(&self, ops: &Ops, u: &Vec3) -> Vec3 {
         let mesh = &ops.mesh;
-        let g = &mesh.gll;
-        let np = g.np();
+        let np = mesh.gll.np();
         let m = self.m;
         let [nx, ny, _] = mesh.dims();
         let ax = &mesh.axes;
         let (ex, ey, ez) = (ax[0].n_el, ax[1].n_el, ax[2].n_el);
         let n_el = ex * ey * ez;
-        let jt: Vec<f64> = (0..np)
-            .flat_map(|a| (0..m).map(move |i| (a, i)))
-            .map(|(a, i)| self.j[i * np + a])
-            .collect();
-        let np3 = np * np * np;
-        let m3 = m * m * m;
-        let mut acc = [
-            vec![0.0; mesh.n_nodes()],
-            vec![0.0; mesh.n_nodes()],
-            vec![0.0; mesh.n_nodes()],
-        ];
+        let (np3, m3) = (np * np * np, m * m * m);
+        let node = |el: usize, a: usize, b: usize, c: usize| {
+            let (e0, e1, e2) = (el % ex, (el / ex) % ey, el / (ex * ey));
+            ax[0].global(e0, a) + nx * (ax[1].global(e1, b) + ny * ax[2].global(e2, c))
+        };
+        let mut acc = [vec![0.0; mesh.n_nodes()], vec![0.0; mesh.n_nodes()], vec![0.0; mesh.n_nodes()]];
         let batch = 64;
         for b0 in (0..n_el).step_by(batch) {
             let locals: Vec<Vec<f64>> = (b0..(b0 + batch).min(n_el))
                 .into_par_iter()
                 .map(|el| {
                     let (e0, e1, e2) = (el % ex, (el / ex) % ey, el / (ex * ey));
-                    let idx = |a: usize, b: usize, c: usize| {
-                        ax[0].global(e0, a) + nx * (ax[1].global(e1, b) + ny * ax[2].global(e2, c))
-                    };
                     let scale = [2.0 / ax[0].h(e0), 2.0 / ax[1].h(e1), 2.0 / ax[2].h(e2)];
                     let jac = ax[0].h(e0) * ax[1].h(e1) * ax[2].h(e2) / 8.0;
-                    let (mut t1, mut t2) = (vec![0.0; m * np * np], vec![0.0; m * m * np]);
-                    let mut loc = vec![0.0; np3];
-                    let mut dl = vec![0.0; np3];
+                    let (mut t1, mut t2) = (vec![0.0; m * m * np], vec![0.0; m * m * np]);
+                    let (mut loc, mut dl) = (vec![0.0; np3], vec![0.0; np3]);
                     let mut uf = vec![vec![0.0; m3]; 3];
                     let mut gf = vec![vec![0.0; m3]; 9];
                     for c in 0..3 {
-                        for cc in 0..np {
-                            for bb in 0..np {
-                                for aa in 0..np {
-                                    loc[aa + np * (bb + np * cc)] = u[c][idx(aa, bb, cc)];
-                                }
-                            }
+                        for q in 0..np3 {
+                            loc[q] = u[c][node(el, q % np, (q / np) % np, q / (np * np))];
                         }
-                        tensor3(&self.j, m, np, &loc, &mut t1, &mut t2, &mut uf[c]);
+                        tensor3(&self.j, &self.jt, m, np, &loc, &mut t1, &mut t2, &mut uf[c]);
                         for d in 0..3 {
-                            for cc in 0..np {
-                                for bb in 0..np {
-                                    for aa in 0..np {
-                                        let (ii, stride) = match d {
-                                            0 => (aa, 1),
-                                            1 => (bb, np),
-                                            _ => (cc, np * np),
-                                        };
-                                        let base = aa + np * (bb + np * cc) - ii * stride;
-                                        let row = &g.d[ii * np..(ii + 1) * np];
-                                        dl[aa + np * (bb + np * cc)] =
-                                            scale[d] * (0..np).map(|q| row[q] * loc[base + q * stride]).sum::<f64>();
-                                    }
-                                }
-                            }
-                            tensor3(&self.j, m, np, &dl, &mut t1, &mut t2, &mut gf[3 * c + d]);
+                            along(&self.d, &self.dt, np, [np, np, np], d, &loc, &mut dl);
+                            dl.iter_mut().for_each(|v| *v *= scale[d]);
+                            tensor3(&self.j, &self.jt, m, np, &dl, &mut t1, &mut t2, &mut gf[3 * c + d]);
                         }
                     }
                     let mut out = vec![0.0; 3 * np3];
                     let mut prod = vec![0.0; m3];
-                    let (mut s1, mut s2) = (vec![0.0; np * m * m], vec![0.0; np * np * m]);
                     for c in 0..3 {
                         for q in 0..m3 {
-                            let (i, jj, kk) = (q % m, (q / m) % m, q / (m * m));
-                            let w = jac * self.wf[i] * self.wf[jj] * self.wf[kk];
+                            let w = jac * self.wf[q % m] * self.wf[(q / m) % m] * self.wf[q / (m * m)];
                             prod[q] = -w
                                 * (uf[0][q] * gf[3 * c][q] + uf[1][q] * gf[3 * c + 1][q] + uf[2][q] * gf[3 * c + 2][q]);
                         }
-                        tensor3(&jt, np, m, &prod, &mut s1, &mut s2, &mut out[c * np3..(c + 1) * np3]);
+                        tensor3(&self.jt, &self.j, np, m, &prod, &mut t1, &mut t2, &mut out[c * np3..(c + 1) * np3]);
                     }
                     out
                 })
                 .collect();
             for (off, out) in locals.iter().enumerate() {
-                let el = b0 + off;
-                let (e0, e1, e2) = (el % ex, (el / ex) % ey, el / (ex * ey));
                 for c in 0..3 {
-                    for cc in 0..np {
-                        for bb in 0..np {
-                            for aa in 0..np {
-                                let gidx =
-                                    ax[0].global(e0, aa) + nx * (ax[1].global(e1, bb) + ny * ax[2].global(e2, cc));
-                                acc[c][gidx] += out[c * np3 + aa + np * (bb + np * cc)];
-                            }
-                        }
+                    for q in 0..np3 {
+                        acc[c][node(b0 + off, q % np, (q / np) % np, q / (np * np))] += out[c * np3 + q];
                     }
                 }
             }
         }
-        let mut winv = vec![1.0; mesh.n_nodes()];
-        ops.mul_mass(&mut winv, None);
+        let mut w = vec![1.0; mesh.n_nodes()];
+        ops.mul_mass(&mut w, None);
         for a in acc.iter_mut() {
-            a.par_iter_mut().zip(winv.par_iter()).for_each(|(v, w)| *v /= w);
+            a.par_iter_mut().zip(w.par_iter()).for_each(|(v, w)| *v /= w);
         }
         acc
     }
@@ -187,11 +175,7 @@ mod tests {
     fn over_integration_is_exact_for_resolved_products() {
         let mesh = BoxMesh::new(6, 2.0, 1.0, 1, 1, geometric_bounds(0.0, 1.0, 2, 1.3));
         // periodic directions need periodic fields: use u independent of x, y
-        let u = [
-            mesh.sample(|_, _, z| z * z),
-            mesh.sample(|_, _, z| 1.0 - z),
-            mesh.sample(|_, _, z| z * (1.0 - z)),
-        ];
+        let u = [mesh.sample(|_, _, z| z * z), mesh.sample(|_, _, z| 1.0 - z), mesh.sample(|_, _, z| z * (1.0 - z))];
         let ops = Ops::new(mesh.clone());
         let n = Dealias::new(&mesh).convective(&ops, &u);
         // −(u·∇)u_c = −w ∂_z u_c (only z-dependence): w = z − z², u_z: (2z, −1, 1 − 2z)

@@ -35,16 +35,13 @@ impl Eig1d {
             let s = 2.0 / axis.h(e);
             for a in 0..np {
                 for b in 0..np {
-                    let kab: f64 = (0..np)
-                        .map(|c| gll.d[c * np + a] * gll.weights[c] * gll.d[c * np + b])
-                        .sum();
+                    let kab: f64 = (0..np).map(|c| gll.d[c * np + a] * gll.weights[c] * gll.d[c * np + b]).sum();
                     k[axis.global(e, a) * n + axis.global(e, b)] += s * kab;
                 }
             }
         }
-        let free: Vec<usize> = (0..n)
-            .filter(|&g| !((dirichlet[0] && g == 0) || (dirichlet[1] && g == n - 1)))
-            .collect();
+        let free: Vec<usize> =
+            (0..n).filter(|&g| !((dirichlet[0] && g == 0) || (dirichlet[1] && g == n - 1))).collect();
         let m = free.len();
         let isw: Vec<f64> = free.iter().map(|&g| 1.0 / axis.weights[g].sqrt()).collect();
         let a = Mat::from_fn(m, m, |r, c| isw[r] * k[free[r] * n + free[c]] * isw[c]);
@@ -93,14 +90,7 @@ impl Fdm {
         let eig = |d: usize, bc: [bool; 2]| Eig1d::new(&mesh.axes[d], &mesh.gll, bc).map_err(|_| FdmError { axis: d });
         let ez = eig(2, z)?;
         let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
-        Ok(Self {
-            dims: mesh.dims(),
-            mz: ez.lam.len(),
-            ex: eig(0, [false; 2])?,
-            ey: eig(1, [false; 2])?,
-            ez,
-            par,
-        })
+        Ok(Self { dims: mesh.dims(), mz: ez.lam.len(), ex: eig(0, [false; 2])?, ey: eig(1, [false; 2])?, ez, par })
     }
 
     /// Solve `(h1 K + h0 W) u = f` with u = 0 at the Dirichlet nodes; `f` is overwritten
@@ -117,16 +107,14 @@ impl Fdm {
             par,
         );
         // 2. per z plane: T_k Sy.
-        f.par_chunks_mut(nx * ny)
-            .zip(tmp.par_chunks(nx * ny))
-            .for_each(|(o, t)| {
-                gemm(
-                    MatMut::from_column_major_slice_mut(o, nx, ny),
-                    MatRef::from_column_major_slice(t, nx, ny),
-                    self.ey.s.as_ref(),
-                    Par::Seq,
-                );
-            });
+        f.par_chunks_mut(nx * ny).zip(tmp.par_chunks(nx * ny)).for_each(|(o, t)| {
+            gemm(
+                MatMut::from_column_major_slice_mut(o, nx, ny),
+                MatRef::from_column_major_slice(t, nx, ny),
+                self.ey.s.as_ref(),
+                Par::Seq,
+            );
+        });
         // 3. (nx ny) × nz times Sz (nz × mz).
         gemm(
             MatMut::from_column_major_slice_mut(&mut tmp[..nx * ny * mz], nx * ny, mz),
@@ -141,11 +129,7 @@ impl Fdm {
             for (i, v) in r.iter_mut().enumerate() {
                 let d = h1 * (lx[i] + ly[j] + lz[k]) + h0;
                 // the null mode (d = 0 only for h0 = 0 and the constant) is set to zero
-                *v = if d.abs() > 1e-13 * h1.abs().max(h0.abs()) {
-                    *v / d
-                } else {
-                    0.0
-                };
+                *v = if d.abs() > 1e-13 * h1.abs().max(h0.abs()) { *v / d } else { 0.0 };
             }
         });
         // 5. back: times Szᵀ, Syᵀ per plane, Sx.
@@ -155,16 +139,14 @@ impl Fdm {
             self.ez.st.as_ref(),
             par,
         );
-        tmp.par_chunks_mut(nx * ny)
-            .zip(f.par_chunks(nx * ny))
-            .for_each(|(o, t)| {
-                gemm(
-                    MatMut::from_column_major_slice_mut(o, nx, ny),
-                    MatRef::from_column_major_slice(t, nx, ny),
-                    self.ey.st.as_ref(),
-                    Par::Seq,
-                );
-            });
+        tmp.par_chunks_mut(nx * ny).zip(f.par_chunks(nx * ny)).for_each(|(o, t)| {
+            gemm(
+                MatMut::from_column_major_slice_mut(o, nx, ny),
+                MatRef::from_column_major_slice(t, nx, ny),
+                self.ey.st.as_ref(),
+                Par::Seq,
+            );
+        });
         gemm(
             MatMut::from_column_major_slice_mut(out, nx, ny * nz),
             self.ex.s.as_ref(),
@@ -188,12 +170,7 @@ mod tests {
         let mesh = BoxMesh::new(6, 3.0, 2.0, 3, 2, geometric_bounds(0.0, 1.0, 3, 1.5));
         let ops = Ops::new(mesh.clone());
         let n = ops.n();
-        for (bc, h0) in [
-            ([true, true], 5.0),
-            ([true, false], 2.0),
-            ([false, false], 0.0),
-            ([false, false], 1.0),
-        ] {
+        for (bc, h0) in [([true, true], 5.0), ([true, false], 2.0), ([false, false], 0.0), ([false, false], 1.0)] {
             let fdm = Fdm::new(&mesh, bc, 1).unwrap();
             let nz = mesh.dims()[2];
             let nxy = n / nz;

@@ -74,12 +74,7 @@ impl Gll {
             })
             .collect();
         let d = derivative_matrix(&nodes);
-        Self {
-            order: n,
-            nodes,
-            weights,
-            d,
-        }
+        Self { order: n, nodes, weights, d }
     }
 
     pub fn np(&self) -> usize {
@@ -89,9 +84,7 @@ impl Gll {
 
 /// Barycentric weights λ_j = 1 / Π_{k≠j} (x_j − x_k).
 fn barycentric_weights(x: &[f64]) -> Vec<f64> {
-    (0..x.len())
-        .map(|j| 1.0 / (0..x.len()).filter(|&k| k != j).map(|k| x[j] - x[k]).product::<f64>())
-        .collect()
+    (0..x.len()).map(|j| 1.0 / (0..x.len()).filter(|&k| k != j).map(|k| x[j] - x[k]).product::<f64>()).collect()
 }
 
 /// Collocation derivative matrix of the Lagrange basis on nodes `x` (row-major), with the
@@ -149,11 +142,7 @@ pub fn gauss_legendre(m: usize) -> (Vec<f64>, Vec<f64>) {
             }
         }
         let (pm, pm1) = legendre(m, xi);
-        dp = if dp.is_finite() {
-            m as f64 * (pm1 - xi * pm) / (1.0 - xi * xi)
-        } else {
-            dp
-        };
+        dp = if dp.is_finite() { m as f64 * (pm1 - xi * pm) / (1.0 - xi * xi) } else { dp };
         x[i] = xi;
         w[i] = 2.0 / ((1.0 - xi * xi) * dp * dp);
     }
@@ -194,11 +183,7 @@ mod tests {
             for p in 0..=n {
                 for a in 0..np {
                     let du: f64 = (0..np).map(|b| g.d[a * np + b] * g.nodes[b].powi(p as i32)).sum();
-                    let exact = if p == 0 {
-                        0.0
-                    } else {
-                        p as f64 * g.nodes[a].powi(p as i32 - 1)
-                    };
+                    let exact = if p == 0 { 0.0 } else { p as f64 * g.nodes[a].powi(p as i32 - 1) };
                     assert!((du - exact).abs() < 1e-11, "N={n} p={p} a={a}: {du} vs {exact}");
                 }
             }

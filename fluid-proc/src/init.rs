@@ -85,12 +85,7 @@ pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
                 BaseProfile::Laminar => laminar_u(cfg, z),
                 BaseProfile::Reichardt => reichardt_u(cfg, z),
             };
-            let u_ref = mesh.axes[2]
-                .nodes
-                .iter()
-                .map(|&z| base_u(z).abs())
-                .fold(0.0, f64::max)
-                .max(1.0);
+            let u_ref = mesh.axes[2].nodes.iter().map(|&z| base_u(z).abs()).fold(0.0, f64::max).max(1.0);
             let (h, z0) = (p.z1 - p.z0, p.z0);
             // f(ζ) = ζ²(h−ζ)²/h⁴·16: value and slope vanish at both walls (no-slip).
             let f = |z: f64| {
@@ -108,13 +103,7 @@ pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
             let modes: Vec<(f64, f64, f64, f64, f64)> = (1..=3)
                 .flat_map(|a| (1..=3).map(move |b| (a as f64, b as f64)))
                 .map(|(a, b)| {
-                    (
-                        a * two_pi_x,
-                        b * two_pi_y,
-                        rng.next_f64() * 6.283,
-                        rng.next_f64() * 6.283,
-                        rng.next_f64() - 0.5,
-                    )
+                    (a * two_pi_x, b * two_pi_y, rng.next_f64() * 6.283, rng.next_f64() * 6.283, rng.next_f64() - 0.5)
                 })
                 .collect();
             let amp = amplitude * u_ref;

@@ -2,7 +2,9 @@
 //! (eqs. 42–43 of Guan et al. 2021; PHYSICS.md, "Fluid") on a box periodic in x and y.
 
 pub mod bdf;
+pub mod bed;
 pub mod cases;
+pub mod checkpoint;
 pub mod dealias;
 pub mod error;
 pub mod fdm;
@@ -14,7 +16,9 @@ pub mod params;
 pub mod pcg;
 pub mod prescribed;
 pub mod reference;
+pub mod role;
 pub mod solver;
+pub mod verify;
 
 pub use error::FluidError;
 pub use params::{FluidConfig, FluidParams};

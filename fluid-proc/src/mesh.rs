@@ -61,15 +61,7 @@ impl Axis {
                 left.min(right)
             })
             .collect();
-        Self {
-            n_el,
-            order,
-            periodic,
-            bounds,
-            nodes,
-            weights,
-            spacing,
-        }
+        Self { n_el, order, periodic, bounds, nodes, weights, spacing }
     }
 
     /// Number of unique nodes.
@@ -136,11 +128,8 @@ impl BoxMesh {
     pub fn new(order: usize, lx: f64, ly: f64, ex: usize, ey: usize, z_bounds: Vec<f64>) -> Self {
         let gll = Gll::new(order);
         let uni = |l: f64, n: usize| (0..=n).map(|e| l * e as f64 / n as f64).collect::<Vec<_>>();
-        let axes = [
-            Axis::new(&gll, uni(lx, ex), true),
-            Axis::new(&gll, uni(ly, ey), true),
-            Axis::new(&gll, z_bounds, false),
-        ];
+        let axes =
+            [Axis::new(&gll, uni(lx, ex), true), Axis::new(&gll, uni(ly, ey), true), Axis::new(&gll, z_bounds, false)];
         Self { gll, axes }
     }
 
@@ -240,9 +229,7 @@ mod tests {
         // ∫cos(πx) over a period is 0 (exact on 3 elements of N=5 only approximately:
         // cos is not a polynomial) — so integrate the exact part only: z^9.
         let exact = 2.0 * 1.5 * 2.0 * 1.3f64.powi(10) / 10.0;
-        let cos_part: f64 = (0..g.nx())
-            .map(|i| g.wx[i] * (std::f64::consts::PI * g.x[i]).cos())
-            .sum();
+        let cos_part: f64 = (0..g.nx()).map(|i| g.wx[i] * (std::f64::consts::PI * g.x[i]).cos()).sum();
         assert!(cos_part.abs() < 1e-6, "GLL quadrature of a period of cos: {cos_part}");
         assert!(((s - exact) / exact).abs() < 1e-6);
         assert!((m.integrate(&m.sample(|_, _, z| z.powi(9))) - 2.0 * 1.5 * 1.3f64.powi(10) / 10.0).abs() < 1e-12);

@@ -71,12 +71,7 @@ impl Ops {
         }
         let inv_half_h = std::array::from_fn(|d| (0..mesh.axes[d].n_el).map(|e| 2.0 / mesh.axes[d].h(e)).collect());
         let ones = std::array::from_fn(|d| vec![1.0; mesh.axes[d].n_el]);
-        Self {
-            mesh,
-            mats: ElementMatrices { wd, wdt, k },
-            inv_half_h,
-            ones,
-        }
+        Self { mesh, mats: ElementMatrices { wd, wdt, k }, inv_half_h, ones }
     }
 
     pub fn n(&self) -> usize {
@@ -113,11 +108,8 @@ impl Ops {
             _ => {
                 // inner: contiguous length of one "line point"; lines along ax at stride inner.
                 let (inner, n_axis, outer) = if ax == 1 { (nx, ny, nz) } else { (nx * ny, nz, 1) };
-                let chunk = if ax == 1 {
-                    inner
-                } else {
-                    inner.div_ceil(4 * rayon::current_num_threads()).max(64).min(inner)
-                };
+                let chunk =
+                    if ax == 1 { inner } else { inner.div_ceil(4 * rayon::current_num_threads()).max(64).min(inner) };
                 let n_chunks = inner.div_ceil(chunk);
                 let ptr = SyncPtr(out.as_mut_ptr());
                 (0..outer * n_chunks).into_par_iter().for_each(|item| {
@@ -292,14 +284,8 @@ mod tests {
                 Box::new(|x: f64, y: f64, z: f64| x.cos() * (PI * y).cos() * z.powi(3))
                     as Box<dyn Fn(f64, f64, f64) -> f64>,
             ),
-            (
-                1,
-                Box::new(|x: f64, y: f64, z: f64| -PI * x.sin() * (PI * y).sin() * z.powi(3)),
-            ),
-            (
-                2,
-                Box::new(|x: f64, y: f64, z: f64| 3.0 * x.sin() * (PI * y).cos() * z * z),
-            ),
+            (1, Box::new(|x: f64, y: f64, z: f64| -PI * x.sin() * (PI * y).sin() * z.powi(3))),
+            (2, Box::new(|x: f64, y: f64, z: f64| 3.0 * x.sin() * (PI * y).cos() * z * z)),
         ] {
             o.deriv(d, &f, &mut out);
             let ex = o.mesh.sample(exact);
@@ -316,9 +302,7 @@ mod tests {
         let o = ops(6);
         let n = o.n();
         let q = o.mesh.sample(|x, y, z| (x + 0.3).sin() * (2.0 * y).cos() + z * z);
-        let f = o
-            .mesh
-            .sample(|x, y, z| (x + 1.0).cos() * (2.0 * y).cos() * (1.0 + z.powi(3)));
+        let f = o.mesh.sample(|x, y, z| (x + 1.0).cos() * (2.0 * y).cos() * (1.0 + z.powi(3)));
         let mut kf = vec![0.0; n];
         let mut tmp = vec![0.0; n];
         o.helmholtz(&f, 0.0, 1.0, &mut kf, &mut tmp);

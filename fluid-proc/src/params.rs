@@ -200,11 +200,7 @@ impl FluidParams {
             return Err(ParamError::new("z0", self.z0, "a finite value"));
         }
         if !(self.z1.is_finite() && self.z1 > self.z0) {
-            return Err(ParamError::new(
-                "z1",
-                self.z1,
-                format!("a finite value > z0 = {}", self.z0),
-            ));
+            return Err(ParamError::new("z1", self.z1, format!("a finite value > z0 = {}", self.z0)));
         }
         for (k, v) in [("ex", self.ex), ("ey", self.ey), ("ez", self.ez)] {
             check::int_in(k, v as i64, 1, 100_000)?;
@@ -232,11 +228,7 @@ impl FluidParams {
                     ));
                 }
                 if let Some(i) = (1..b.len()).find(|&i| !(b[i] > b[i - 1] && b[i].is_finite())) {
-                    return Err(ParamError::new(
-                        format!("z_bounds[{i}]"),
-                        b[i],
-                        "finite and strictly increasing",
-                    ));
+                    return Err(ParamError::new(format!("z_bounds[{i}]"), b[i], "finite and strictly increasing"));
                 }
                 b.clone()
             }
@@ -255,11 +247,7 @@ impl FluidParams {
             }
             Forcing::FlowRate { bulk_velocity } => {
                 if !bulk_velocity.is_finite() {
-                    return Err(ParamError::new(
-                        "forcing.bulk_velocity",
-                        bulk_velocity,
-                        "a finite value",
-                    ));
+                    return Err(ParamError::new("forcing.bulk_velocity", bulk_velocity, "a finite value"));
                 }
             }
         }
@@ -270,11 +258,7 @@ impl FluidParams {
         if self.bottom == WallBc::NoSlip && self.top == WallBc::NoSlip && self.ez * self.order < 2 {
             return Err(ParamError::new("ez", self.ez, "ez·order >= 2 for two no-slip walls"));
         }
-        Ok(FluidConfig {
-            params: self.clone(),
-            nu: 1.0 / self.re_tau,
-            z_bounds,
-        })
+        Ok(FluidConfig { params: self.clone(), nu: 1.0 / self.re_tau, z_bounds })
     }
 }
 
@@ -301,11 +285,7 @@ impl FluidConfig {
     pub fn dt_limit(&self, u: [f64; 3]) -> f64 {
         let s = self.derived().min_spacing;
         let rate: f64 = (0..3).map(|d| u[d].abs() / s[d]).sum();
-        if rate > 0.0 {
-            self.params.cfl_max / rate
-        } else {
-            f64::INFINITY
-        }
+        if rate > 0.0 { self.params.cfl_max / rate } else { f64::INFINITY }
     }
 }
 
@@ -325,58 +305,15 @@ mod tests {
 
     #[test]
     fn bad_input_names_key_value_and_range() {
-        let p = FluidParams {
-            order: 17,
-            ..Default::default()
-        };
+        let p = FluidParams { order: 17, ..Default::default() };
         let e = p.validate().unwrap_err();
         assert_eq!((e.key.as_str(), e.value.as_str()), ("fluid.order", "17"));
         assert_eq!(e.allowed, "an integer in 2..=16");
-        assert_eq!(
-            FluidParams {
-                lx: -1.0,
-                ..Default::default()
-            }
-            .validate()
-            .unwrap_err()
-            .key,
-            "fluid.lx"
-        );
-        assert_eq!(
-            FluidParams {
-                ez: 0,
-                ..Default::default()
-            }
-            .validate()
-            .unwrap_err()
-            .key,
-            "fluid.ez"
-        );
-        assert_eq!(
-            FluidParams {
-                cfl_max: 5.0,
-                ..Default::default()
-            }
-            .validate()
-            .unwrap_err()
-            .key,
-            "fluid.cfl_max"
-        );
-        assert_eq!(
-            FluidParams {
-                re_tau: f64::NAN,
-                ..Default::default()
-            }
-            .validate()
-            .unwrap_err()
-            .key,
-            "fluid.re_tau"
-        );
-        let zb = FluidParams {
-            ez: 2,
-            z_bounds: Some(vec![0.0, 2.0, 1.31]),
-            ..Default::default()
-        };
+        assert_eq!(FluidParams { lx: -1.0, ..Default::default() }.validate().unwrap_err().key, "fluid.lx");
+        assert_eq!(FluidParams { ez: 0, ..Default::default() }.validate().unwrap_err().key, "fluid.ez");
+        assert_eq!(FluidParams { cfl_max: 5.0, ..Default::default() }.validate().unwrap_err().key, "fluid.cfl_max");
+        assert_eq!(FluidParams { re_tau: f64::NAN, ..Default::default() }.validate().unwrap_err().key, "fluid.re_tau");
+        let zb = FluidParams { ez: 2, z_bounds: Some(vec![0.0, 2.0, 1.31]), ..Default::default() };
         assert_eq!(zb.validate().unwrap_err().key, "fluid.z_bounds[2]");
     }
 

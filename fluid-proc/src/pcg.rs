@@ -18,11 +18,8 @@ const CHUNK: usize = 4096;
 
 /// Deterministic dot product.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let parts: Vec<f64> = a
-        .par_chunks(CHUNK)
-        .zip(b.par_chunks(CHUNK))
-        .map(|(x, y)| x.iter().zip(y).map(|(x, y)| x * y).sum())
-        .collect();
+    let parts: Vec<f64> =
+        a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)).map(|(x, y)| x.iter().zip(y).map(|(x, y)| x * y).sum()).collect();
     parts.iter().sum()
 }
 
@@ -68,26 +65,19 @@ pub fn solve(
     mask(u, nxy, bc);
     ops.helmholtz(u, h0, h1, &mut ap, &mut tmp);
     mask(&mut ap, nxy, bc);
-    r.par_iter_mut()
-        .zip(rhs.par_iter().zip(ap.par_iter()))
-        .for_each(|(r, (f, a))| *r = f - a);
+    r.par_iter_mut().zip(rhs.par_iter().zip(ap.par_iter())).for_each(|(r, (f, a))| *r = f - a);
     let fnorm = dot(&rhs, &rhs).sqrt().max(f64::MIN_POSITIVE);
     let mut z: Vec<f64> = r.iter().zip(&minv).map(|(r, m)| r * m).collect();
     let mut p = z.clone();
     let mut rz = dot(&r, &z);
-    let mut report = SolveReport {
-        iterations: 0,
-        residual: dot(&r, &r).sqrt() / fnorm,
-    };
+    let mut report = SolveReport { iterations: 0, residual: dot(&r, &r).sqrt() / fnorm };
     while report.residual > tol && report.iterations < max_iter {
         ops.helmholtz(&p, h0, h1, &mut ap, &mut tmp);
         mask(&mut ap, nxy, bc);
         let alpha = rz / dot(&p, &ap);
         u.par_iter_mut().zip(p.par_iter()).for_each(|(u, p)| *u += alpha * p);
         r.par_iter_mut().zip(ap.par_iter()).for_each(|(r, a)| *r -= alpha * a);
-        z.par_iter_mut()
-            .zip(r.par_iter().zip(minv.par_iter()))
-            .for_each(|(z, (r, m))| *z = r * m);
+        z.par_iter_mut().zip(r.par_iter().zip(minv.par_iter())).for_each(|(z, (r, m))| *z = r * m);
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
@@ -125,9 +115,7 @@ mod tests {
                 let m = f.iter().sum::<f64>() / n as f64;
                 f.iter_mut().for_each(|v| *v -= m);
             }
-            Fdm::new(&mesh, bc, 1)
-                .unwrap()
-                .solve(&mut f, h0, 0.5, &mut out, &mut tmp);
+            Fdm::new(&mesh, bc, 1).unwrap().solve(&mut f, h0, 0.5, &mut out, &mut tmp);
             if h0 == 0.0 {
                 let m = mesh.integrate(&out) / mesh.volume();
                 out.iter_mut().for_each(|v| *v -= m);

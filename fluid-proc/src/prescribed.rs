@@ -85,18 +85,10 @@ impl PrescribedFlow {
     /// `outputs`: the fields the particle side needs (any subset of u, ∇p, ω, Du/Dt).
     pub fn new(params: PrescribedParams, outputs: FieldMask) -> Result<Self, ParamError> {
         params.validate()?;
-        let fluid_fields = FieldMask::of(&[
-            Field::Velocity,
-            Field::PressureGradient,
-            Field::Vorticity,
-            Field::MaterialAcceleration,
-        ]);
+        let fluid_fields =
+            FieldMask::of(&[Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration]);
         if outputs.0 & !fluid_fields.0 != 0 {
-            return Err(ParamError::new(
-                "outputs",
-                format!("{outputs:?}"),
-                format!("a subset of {fluid_fields:?}"),
-            ));
+            return Err(ParamError::new("outputs", format!("{outputs:?}"), format!("a subset of {fluid_fields:?}")));
         }
         let [lx, ly, lz] = params.lengths;
         let grid = CouplingGrid::uniform(params.nodes, lx, ly, 0.0, lz)?;
@@ -113,10 +105,7 @@ impl PrescribedFlow {
         }
         match p.profile {
             Profile::Rest => (0.0, 0.0),
-            Profile::Laminar => (
-                p.re_tau * p.g * (zeta * h - 0.5 * zeta * zeta),
-                p.re_tau * p.g * (h - zeta),
-            ),
+            Profile::Laminar => (p.re_tau * p.g * (zeta * h - 0.5 * zeta * zeta), p.re_tau * p.g * (h - zeta)),
             Profile::LogLaw => {
                 let u_tau = (p.g * h).sqrt();
                 let scale = p.re_tau * u_tau; // ζ⁺ = ζ · scale
@@ -193,13 +182,7 @@ impl CoupledSolver for PrescribedFlow {
         if bytes.is_empty() {
             Ok(())
         } else {
-            Err(SolverError::new(
-                0,
-                "checkpoint",
-                u64::MAX,
-                bytes.len() as f64,
-                "a prescribed flow has no state",
-            ))
+            Err(SolverError::new(0, "checkpoint", u64::MAX, bytes.len() as f64, "a prescribed flow has no state"))
         }
     }
 }
@@ -209,12 +192,7 @@ mod tests {
     use super::*;
 
     fn flow(profile: Profile) -> PrescribedFlow {
-        let p = PrescribedParams {
-            profile,
-            z_wall: 0.2,
-            lengths: [1.0, 0.5, 1.2],
-            ..Default::default()
-        };
+        let p = PrescribedParams { profile, z_wall: 0.2, lengths: [1.0, 0.5, 1.2], ..Default::default() };
         PrescribedFlow::new(p, FieldMask::of(&[Field::Velocity, Field::Vorticity])).unwrap()
     }
 
@@ -253,15 +231,9 @@ mod tests {
         let top = out.component(Field::Velocity, 0).unwrap()[g.index(3, 2, k)];
         assert!((top - f.profile(g.z[k]).0).abs() < 1e-12 && top > 0.0);
         assert!(out.component(Field::Vorticity, 0).unwrap().iter().all(|v| *v == 0.0));
-        let bad = PrescribedParams {
-            nodes: [1, 4, 4],
-            ..Default::default()
-        };
+        let bad = PrescribedParams { nodes: [1, 4, 4], ..Default::default() };
         assert_eq!(PrescribedFlow::new(bad, FieldMask::EMPTY).unwrap_err().key, "nodes[0]");
         let bad = FieldMask::of(&[Field::VolumeFraction]);
-        assert_eq!(
-            PrescribedFlow::new(PrescribedParams::default(), bad).unwrap_err().key,
-            "outputs"
-        );
+        assert_eq!(PrescribedFlow::new(PrescribedParams::default(), bad).unwrap_err().key, "outputs");
     }
 }

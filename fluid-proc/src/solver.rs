@@ -92,10 +92,7 @@ pub struct FluidSolver {
 
 impl std::fmt::Debug for FluidSolver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FluidSolver")
-            .field("dims", &self.ops.mesh.dims())
-            .field("step", &self.state.step)
-            .finish()
+        f.debug_struct("FluidSolver").field("dims", &self.ops.mesh.dims()).field("step", &self.state.step).finish()
     }
 }
 
@@ -112,16 +109,9 @@ impl FluidSolver {
     /// the shell then calls [`restore`](crate::checkpoint)).
     pub fn new(cfg: FluidConfig) -> Result<Self, FluidError> {
         let threads = cfg.params.threads;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| {
-                FluidError::Param(schemas::ParamError::new(
-                    "fluid.threads",
-                    threads,
-                    format!("a pool that can start: {e}"),
-                ))
-            })?;
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| {
+            FluidError::Param(schemas::ParamError::new("fluid.threads", threads, format!("a pool that can start: {e}")))
+        })?;
         let pool = Arc::new(pool);
         let mesh = cfg.mesh();
         let bc_uv = [cfg.params.bottom == WallBc::NoSlip, cfg.params.top == WallBc::NoSlip];
@@ -212,10 +202,7 @@ impl FluidSolver {
         for c in 0..3 {
             for d in 0..3 {
                 self.ops.deriv(d, &u[c], &mut g);
-                out[c]
-                    .par_iter_mut()
-                    .zip(g.par_iter().zip(u[d].par_iter()))
-                    .for_each(|(o, (g, ud))| *o -= ud * g);
+                out[c].par_iter_mut().zip(g.par_iter().zip(u[d].par_iter())).for_each(|(o, (g, ud))| *o -= ud * g);
             }
         }
         out
@@ -254,26 +241,13 @@ impl FluidSolver {
     fn check_coupling(&self, c: &Coupling<'_>) -> Result<(), FluidError> {
         let n = self.n();
         let step = self.state.step + 1;
-        for (field, a) in [
-            ("phi_f", c.phi_f),
-            ("f_pf[0]", c.f_pf[0]),
-            ("f_pf[1]", c.f_pf[1]),
-            ("f_pf[2]", c.f_pf[2]),
-        ] {
+        for (field, a) in [("phi_f", c.phi_f), ("f_pf[0]", c.f_pf[0]), ("f_pf[1]", c.f_pf[1]), ("f_pf[2]", c.f_pf[2])] {
             if a.len() != n {
-                return Err(FluidError::InputLength {
-                    field,
-                    len: a.len(),
-                    expected: n,
-                });
+                return Err(FluidError::InputLength { field, len: a.len(), expected: n });
             }
         }
         if let Some(node) = c.phi_f.iter().position(|v| !(*v > 0.0 && *v <= 1.0)) {
-            return Err(FluidError::VolumeFraction {
-                step,
-                node,
-                value: c.phi_f[node],
-            });
+            return Err(FluidError::VolumeFraction { step, node, value: c.phi_f[node] });
         }
         for comp in 0..3 {
             if let Some(node) = c.f_pf[comp].iter().position(|v| !v.is_finite()) {
@@ -301,12 +275,7 @@ impl FluidSolver {
         }
         let (cfl, node) = self.cfl(dt);
         if !(cfl <= self.cfg.params.cfl_max) {
-            return Err(FluidError::Cfl {
-                step: self.state.step + 1,
-                cfl,
-                limit: self.cfg.params.cfl_max,
-                node,
-            });
+            return Err(FluidError::Cfl { step: self.state.step + 1, cfl, limit: self.cfg.params.cfl_max, node });
         }
         let pool = self.pool.clone();
         let mut stats = pool.install(|| self.step_inner(dt, coupling))?;
@@ -364,13 +333,9 @@ impl FluidSolver {
             let mut g = zeros3(n);
             self.ops.grad(cp.phi_f, &mut g);
             for d in 0..3 {
-                dphi.par_iter_mut()
-                    .zip(ustar[d].par_iter().zip(g[d].par_iter()))
-                    .for_each(|(q, (u, g))| *q += u * g);
+                dphi.par_iter_mut().zip(ustar[d].par_iter().zip(g[d].par_iter())).for_each(|(q, (u, g))| *q += u * g);
             }
-            dphi.par_iter_mut()
-                .zip(cp.phi_f.par_iter())
-                .for_each(|(q, phi)| *q = -*q / phi);
+            dphi.par_iter_mut().zip(cp.phi_f.par_iter()).for_each(|(q, phi)| *q = -*q / phi);
             dphi
         });
 
@@ -509,11 +474,7 @@ impl FluidSolver {
         for (j, f) in u.iter().enumerate() {
             for (comp, c) in f.iter().enumerate() {
                 if c.len() != n {
-                    return Err(FluidError::InputLength {
-                        field: "u",
-                        len: c.len(),
-                        expected: n,
-                    });
+                    return Err(FluidError::InputLength { field: "u", len: c.len(), expected: n });
                 }
                 if let Some(node) = c.iter().position(|v| !v.is_finite()) {
                     return Err(FluidError::NonFinite {
@@ -528,11 +489,7 @@ impl FluidSolver {
             }
         }
         if t.len() != u.len() || t.is_empty() || t.len() > kmax {
-            return Err(FluidError::InputLength {
-                field: "history",
-                len: u.len(),
-                expected: t.len().clamp(1, kmax),
-            });
+            return Err(FluidError::InputLength { field: "history", len: u.len(), expected: t.len().clamp(1, kmax) });
         }
         let mut it = u.into_iter();
         self.state.u = it.next().expect("non-empty");
@@ -557,9 +514,8 @@ impl FluidSolver {
     /// ½ ∫ |u|² dV.
     pub fn kinetic_energy(&self) -> f64 {
         let u = &self.state.u;
-        let e: Vec<f64> = (0..self.n())
-            .map(|p| 0.5 * (u[0][p] * u[0][p] + u[1][p] * u[1][p] + u[2][p] * u[2][p]))
-            .collect();
+        let e: Vec<f64> =
+            (0..self.n()).map(|p| 0.5 * (u[0][p] * u[0][p] + u[1][p] * u[1][p] + u[2][p] * u[2][p])).collect();
         self.ops.mesh.integrate(&e)
     }
 

@@ -1,0 +1,220 @@
+//! The fluid side of the coupling: [`FluidRole`] implements
+//! [`CoupledSolver`](schemas::solver::CoupledSolver) for the SEM solver, so the process shell
+//! can drive it over IPC (DESIGN.md, "Processes and the coupling grid").
+//!
+//! One-way coupling: `inputs()` is empty, φ_f = 1 and f_pf = 0 at no cost. Two-way:
+//! `inputs()` = {φ, f_pf} and each step uses φ_f = 1 − φ and f_pf (eqs. 42–44). Only the
+//! requested outputs are computed (∇p, ω, Du/Dt on demand).
+
+use crate::error::FluidError;
+use crate::params::FluidConfig;
+use crate::solver::{Coupling, FluidSolver};
+use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
+use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
+
+/// Names of the diagnostic slots.
+pub const DIAGNOSTIC_NAMES: [&str; 8] =
+    ["cfl", "div_residual", "kinetic_energy", "bulk_velocity", "wall_shear", "p_residual", "p_iterations", "g_x"];
+
+/// Fields the fluid can publish.
+pub const PUBLISHABLE: [Field; 4] =
+    [Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration];
+
+pub struct FluidRole {
+    solver: FluidSolver,
+    outputs: FieldMask,
+    two_way: bool,
+    grid: CouplingGrid,
+    /// φ_f = 1 − φ of the current step (reused buffer).
+    phi_f: Vec<f64>,
+}
+
+impl std::fmt::Debug for FluidRole {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FluidRole")
+            .field("outputs", &self.outputs)
+            .field("two_way", &self.two_way)
+            .field("solver", &self.solver)
+            .finish()
+    }
+}
+
+fn solver_error(step: u64, e: FluidError) -> SolverError {
+    match e {
+        FluidError::NonFinite { step, field, component, node, value, .. } => {
+            SolverError::new(step, format!("{field}[{component}]"), node as u64, value, e.to_string())
+        }
+        FluidError::Cfl { step, cfl, node, .. } => SolverError::new(step, "cfl", node as u64, cfl, e.to_string()),
+        FluidError::VolumeFraction { step, node, value } => {
+            SolverError::new(step, "phi", node as u64, 1.0 - value, e.to_string())
+        }
+        FluidError::BedHeight { node, value, .. } => SolverError::new(step, "z_b", node as u64, value, e.to_string()),
+        FluidError::TimeStep(dt) => SolverError::new(step, "dt", u64::MAX, dt, e.to_string()),
+        other => SolverError::new(step, "fluid", u64::MAX, f64::NAN, other.to_string()),
+    }
+}
+
+impl FluidRole {
+    /// `outputs`: the fields the particle side requests (a subset of [`PUBLISHABLE`]);
+    /// `two_way`: whether φ and f_pf are fed back.
+    pub fn new(cfg: FluidConfig, outputs: FieldMask, two_way: bool) -> Result<Self, FluidError> {
+        if let Some(f) = outputs.fields().find(|f| !PUBLISHABLE.contains(f)) {
+            return Err(ParamError::new("fluid.outputs", f.name(), "u, grad_p, omega, du_dt").into());
+        }
+        let solver = FluidSolver::new(cfg)?;
+        let grid = solver.ops.mesh.coupling_grid();
+        Ok(Self { solver, outputs, two_way, grid, phi_f: Vec::new() })
+    }
+
+    pub fn solver(&self) -> &FluidSolver {
+        &self.solver
+    }
+
+    pub fn solver_mut(&mut self) -> &mut FluidSolver {
+        &mut self.solver
+    }
+
+    pub fn config(&self) -> &FluidConfig {
+        &self.solver.cfg
+    }
+
+    /// τ_xz, u, w at the bed elevation z_b(x, y) (on the nx × ny coupling columns).
+    pub fn bed_fields(&self, zb: &[f64]) -> Result<crate::bed::BedFields, SolverError> {
+        self.solver.bed_fields(zb).map_err(|e| solver_error(self.solver.state.step, e))
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        let s = &self.solver.last;
+        Diagnostics([
+            s.cfl,
+            s.div_residual,
+            s.kinetic_energy,
+            s.bulk_velocity,
+            s.wall_shear,
+            s.pressure.residual,
+            s.pressure.iterations as f64,
+            s.g_x,
+        ])
+    }
+}
+
+impl CoupledSolver for FluidRole {
+    fn role(&self) -> Role {
+        Role::Fluid
+    }
+
+    fn inputs(&self) -> FieldMask {
+        if self.two_way { FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]) } else { FieldMask::EMPTY }
+    }
+
+    fn outputs(&self) -> FieldMask {
+        self.outputs
+    }
+
+    fn diagnostic_names(&self) -> &'static [&'static str] {
+        &DIAGNOSTIC_NAMES
+    }
+
+    fn grid(&self) -> Option<&CouplingGrid> {
+        Some(&self.grid)
+    }
+
+    fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
+        if grid == self.grid {
+            Ok(())
+        } else {
+            Err(SolverError::new(
+                self.solver.state.step,
+                "grid",
+                u64::MAX,
+                f64::NAN,
+                "the fluid owns the coupling grid; a different grid was offered",
+            ))
+        }
+    }
+
+    fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
+        let now = self.solver.state.t;
+        if (t - now).abs() > 1e-9 * now.abs().max(1.0) {
+            return Err(SolverError::new(step, "t", u64::MAX, t, format!("the fluid state is at t = {now}")));
+        }
+        let n = self.solver.n();
+        let result = if self.two_way {
+            let need = self.inputs();
+            if input.mask.0 & need.0 != need.0 || input.n_nodes != n {
+                return Err(SolverError::new(
+                    step,
+                    "input",
+                    u64::MAX,
+                    input.n_nodes as f64,
+                    format!("need {need:?} on {n} nodes, got {:?} on {}", input.mask, input.n_nodes),
+                ));
+            }
+            let phi = input.field(Field::VolumeFraction).expect("mask checked");
+            if let Some(node) = phi.iter().position(|v| !v.is_finite()) {
+                return Err(SolverError::new(step, "phi", node as u64, phi[node], "non-finite volume fraction"));
+            }
+            self.phi_f.clear();
+            self.phi_f.extend(phi.iter().map(|p| 1.0 - p));
+            let f = |c| input.component(Field::FeedbackForce, c).expect("mask checked");
+            let c = Coupling { phi_f: &self.phi_f, f_pf: [f(0), f(1), f(2)] };
+            self.solver.advance(dt, Some(c))
+        } else {
+            self.solver.advance(dt, None)
+        };
+        result.map_err(|e| solver_error(step, e))?;
+        Ok(self.diagnostics())
+    }
+
+    fn publish(&mut self, mut out: FieldsMut<'_>) -> Result<(), SolverError> {
+        let step = self.solver.state.step;
+        if out.n_nodes != self.solver.n() {
+            return Err(SolverError::new(
+                step,
+                "n_nodes",
+                u64::MAX,
+                out.n_nodes as f64,
+                format!("the coupling grid has {} nodes", self.solver.n()),
+            ));
+        }
+        if let Some(f) = out.mask.fields().find(|f| !self.outputs.contains(*f)) {
+            return Err(SolverError::new(
+                step,
+                f.name(),
+                u64::MAX,
+                f64::NAN,
+                format!("not among the outputs {:?}", self.outputs),
+            ));
+        }
+        for f in out.mask.fields().collect::<Vec<_>>() {
+            let v = match f {
+                Field::Velocity => self.solver.state.u.clone(),
+                Field::PressureGradient => self.solver.pressure_gradient(),
+                Field::Vorticity => self.solver.vorticity(),
+                Field::MaterialAcceleration => self.solver.material_acceleration(),
+                _ => unreachable!("outputs are publishable fields"),
+            };
+            for (c, comp) in v.iter().enumerate() {
+                if let Some(node) = comp.iter().position(|x| !x.is_finite()) {
+                    return Err(SolverError::new(
+                        step,
+                        format!("{}[{c}]", f.name()),
+                        node as u64,
+                        comp[node],
+                        "non-finite output",
+                    ));
+                }
+                out.component_mut(f, c).expect("mask holds f").copy_from_slice(comp);
+            }
+        }
+        Ok(())
+    }
+
+    fn checkpoint(&self) -> Vec<u8> {
+        self.solver.checkpoint()
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
+        self.solver.restore(bytes).map_err(|e| solver_error(self.solver.state.step, e))
+    }
+}

@@ -1,0 +1,123 @@
+//! The `fluid-proc verify` suite: the quick verification cases of VALIDATION.md ("Fluid
+//! (SEM)"), each row measured vs reference with its tolerance. A row passes when
+//! |measured − reference| ≤ tolerance.
+
+use crate::cases::{self, Flow2d, fitted_slope};
+use crate::error::FluidError;
+use crate::params::WallBc;
+use crate::reference::OS_GROWTH;
+use serde::Serialize;
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Row {
+    pub case: String,
+    pub quantity: String,
+    pub measured: f64,
+    pub reference: f64,
+    pub tolerance: f64,
+    pub pass: bool,
+}
+
+impl Row {
+    pub fn new(case: &str, quantity: impl Into<String>, measured: f64, reference: f64, tolerance: f64) -> Self {
+        let pass = (measured - reference).abs() <= tolerance;
+        Self { case: case.into(), quantity: quantity.into(), measured, reference, tolerance, pass }
+    }
+}
+
+/// Progress callback: called with each row as it is measured.
+pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
+    let mut rows = Vec::new();
+    let mut push = |r: Row, rows: &mut Vec<Row>| {
+        report(&r);
+        rows.push(r);
+    };
+    // Laminar channels from rest to the steady state: the parabola is in the discrete
+    // space for every N ≥ 2, so the error is round-off: 1e-12 relative (≈ 10⁴ ε).
+    for (case, top) in [("poiseuille_closed", WallBc::NoSlip), ("poiseuille_open", WallBc::FreeSlip)] {
+        for n in [2, 5, 8] {
+            let e = cases::laminar_channel(n, top, 400)?;
+            push(
+                Row::new(case, format!("max |u - u_exact| / max u_exact, N={n}, stretched z"), e, 0.0, 1e-12),
+                &mut rows,
+            );
+        }
+    }
+    // Spatial convergence: exponential in N. Reported: the error at the finest N (tolerance
+    // = the level of a well-resolved spectral result) and the fitted decay rate
+    // −d log10(err)/dN, required ≥ 0.5 decade per order (reference 1.5 ± 1).
+    for (case, flow, el, orders, dt, t_end, fine_tol, dealias) in [
+        ("taylor_green_spatial", Flow2d::TaylorGreen, 2, vec![4, 6, 8, 10, 12], 1e-3, 0.5, 1e-9, false),
+        ("eddy_spatial", Flow2d::Eddy, 4, vec![6, 8, 10, 12], 1e-3, 0.1, 1e-3, true),
+    ] {
+        let errs: Vec<f64> = orders
+            .iter()
+            .map(|&n| cases::flow2d_error(flow, n, el, 3, dt, t_end, dealias))
+            .collect::<Result<_, _>>()?;
+        let ns: Vec<f64> = orders.iter().map(|&n| n as f64).collect();
+        let lg: Vec<f64> = errs.iter().map(|e| e.log10()).collect();
+        let rate = -fitted_slope_lin(&ns, &lg);
+        for (n, e) in orders.iter().zip(&errs) {
+            push(
+                Row::new(
+                    case,
+                    format!("max velocity error, N={n}, {el}x{el} elements"),
+                    *e,
+                    0.0,
+                    if *n == *orders.last().expect("non-empty") { fine_tol } else { f64::INFINITY },
+                ),
+                &mut rows,
+            );
+        }
+        push(Row::new(case, "decades of error per unit N (fitted)", rate, 1.5, 1.0), &mut rows);
+    }
+    // Temporal convergence: fitted slope of log err vs log dt equals k for BDFk (±0.25:
+    // the asymptotic range is entered from above, and the finest step nears the floor).
+    for (case, flow, n, el, t_end, dts, dealias) in [
+        ("taylor_green_temporal", Flow2d::TaylorGreen, 14, 2, 1.0, [0.04, 0.02, 0.01], false),
+        ("eddy_temporal", Flow2d::Eddy, 12, 4, 0.2, [0.004, 0.002, 0.001], true),
+    ] {
+        for k in 1..=3 {
+            let errs: Vec<f64> = dts
+                .iter()
+                .map(|&dt| cases::flow2d_error(flow, n, el, k, dt, t_end, dealias))
+                .collect::<Result<_, _>>()?;
+            let slope = fitted_slope(&dts, &errs);
+            push(
+                Row::new(
+                    case,
+                    format!("order of BDF{k}/EXT{k} (errors {:.2e} {:.2e} {:.2e})", errs[0], errs[1], errs[2]),
+                    slope,
+                    k as f64,
+                    0.25,
+                ),
+                &mut rows,
+            );
+        }
+    }
+    // Orr–Sommerfeld growth rate: within 1e-4 relative (the issue's requirement).
+    let g = cases::orr_sommerfeld_growth(12, 2, 6, 0.01, 2.0, 12.0)?;
+    push(
+        Row::new(
+            "orr_sommerfeld",
+            "growth rate (energy, t = 2..12), N=12, 2x1x6 elements, dt=0.01",
+            g,
+            OS_GROWTH,
+            1e-4 * OS_GROWTH,
+        ),
+        &mut rows,
+    );
+    // Variable φ_f: ∇·u = −(1/φ_f) Dφ_f/Dt (eq. 42); residual relative to max |Q|, bounded
+    // by the spatial discretisation error (1e-5 at N = 12), and the velocity error.
+    let (div, uerr) = cases::divergence_constraint(12, 2, 0.01, 1.0)?;
+    push(Row::new("divergence_phi", "max |div u + (1/phi_f) Dphi_f/Dt| / max |Q|, N=12", div, 0.0, 1e-5), &mut rows);
+    push(Row::new("divergence_phi", "max |u - u_exact| / max |u_exact|, N=12", uerr, 0.0, 1e-6), &mut rows);
+    Ok(rows)
+}
+
+/// Least-squares slope of y against x.
+fn fitted_slope_lin(x: &[f64], y: &[f64]) -> f64 {
+    let ex: Vec<f64> = x.iter().map(|v| v.exp()).collect();
+    let ey: Vec<f64> = y.iter().map(|v| v.exp()).collect();
+    fitted_slope(&ex, &ey)
+}

@@ -1,0 +1,81 @@
+//! Physics verification against exact solutions and reference data (VALIDATION.md, "Fluid
+//! (SEM)"). Each test prints its table; tolerances are justified where they are set.
+
+use fluid_proc::cases::{self, Flow2d, fitted_slope};
+use fluid_proc::params::WallBc;
+use fluid_proc::reference::OS_GROWTH;
+
+/// The parabola lies in the discrete space for N ≥ 2: steady error at round-off
+/// (1e-12 relative ≈ 10⁴ ε, the conditioning of the stretched-mesh solves).
+#[test]
+fn laminar_closed_and_open_channels_are_exact_to_round_off() {
+    println!("{:>3} {:>12} {:>12}", "N", "closed", "open");
+    for n in [2, 3, 5] {
+        let c = cases::laminar_channel(n, WallBc::NoSlip, 400).unwrap();
+        let o = cases::laminar_channel(n, WallBc::FreeSlip, 400).unwrap();
+        println!("{n:>3} {c:>12.3e} {o:>12.3e}");
+        assert!(c < 1e-12 && o < 1e-12, "N={n}: closed {c:e}, open {o:e}");
+    }
+}
+
+fn spatial_table(flow: Flow2d, el: usize, orders: &[usize], t_end: f64, dealias: bool) -> Vec<f64> {
+    println!("{flow:?}: error vs N on {el}x{el} elements (BDF3, dt = 1e-3, t = {t_end})");
+    let errs: Vec<f64> =
+        orders.iter().map(|&n| cases::flow2d_error(flow, n, el, 3, 1e-3, t_end, dealias).unwrap()).collect();
+    for (n, e) in orders.iter().zip(&errs) {
+        println!("  N = {n:>2}: {e:.3e}");
+    }
+    errs
+}
+
+/// Exponential convergence: log10(err) falls at least 0.5 per unit N (observed ≈ 1 for
+/// Taylor–Green, ≈ 0.6 for the eddies with wavenumbers up to 5) at every refinement.
+#[test]
+fn taylor_green_and_eddy_converge_exponentially_in_n() {
+    let tg = spatial_table(Flow2d::TaylorGreen, 2, &[4, 6, 8, 10], 0.5, false);
+    for w in tg.windows(2) {
+        assert!((w[0] / w[1]).log10() >= 2.0 * 0.5, "{tg:?}");
+    }
+    assert!(tg[3] < 1e-7);
+    let ed = spatial_table(Flow2d::Eddy, 4, &[6, 8, 10], 0.1, true);
+    for w in ed.windows(2) {
+        assert!((w[0] / w[1]).log10() >= 2.0 * 0.5, "{ed:?}");
+    }
+}
+
+/// BDFk/EXTk: the fitted slope of log err vs log dt is k ± 0.25 (Taylor–Green at N = 14,
+/// spatial floor ≈ 1e-12, far below the finest temporal error).
+#[test]
+fn taylor_green_temporal_order_is_k() {
+    let dts = [0.04, 0.02, 0.01];
+    for k in 1..=3 {
+        let errs: Vec<f64> =
+            dts.iter().map(|&dt| cases::flow2d_error(Flow2d::TaylorGreen, 14, 2, k, dt, 1.0, false).unwrap()).collect();
+        let s = fitted_slope(&dts, &errs);
+        println!("BDF{k}: errors {:.3e} {:.3e} {:.3e}  slope {s:.3}", errs[0], errs[1], errs[2]);
+        assert!((s - k as f64).abs() < 0.25, "BDF{k}: slope {s}");
+    }
+}
+
+/// Orr–Sommerfeld, Re = 7500, α = 1: growth rate within 1e-4 relative (the issue).
+#[test]
+fn orr_sommerfeld_growth_rate_within_1e4() {
+    let g = cases::orr_sommerfeld_growth(12, 2, 6, 0.01, 2.0, 12.0).unwrap();
+    let rel = (g - OS_GROWTH) / OS_GROWTH;
+    println!("growth {g:.10e} reference {OS_GROWTH:.10e} relative error {rel:.3e}");
+    assert!(rel.abs() < 1e-4);
+}
+
+/// Variable φ_f (eq. 42): ∇·u = −(1/φ_f)Dφ_f/Dt and u = u_exact, converging with N; at
+/// N = 12 the residual is below 1e-5 of max |Q| and u below 1e-6 (spatial error level).
+#[test]
+fn divergence_follows_the_volume_fraction() {
+    let mut last = (1.0, 1.0);
+    for n in [6, 9, 12] {
+        let (div, uerr) = cases::divergence_constraint(n, 2, 0.01, 1.0).unwrap();
+        println!("N = {n:>2}: |div u - Q|/|Q| = {div:.3e}, |u - u_exact|/|u| = {uerr:.3e}");
+        assert!(div < last.0 && uerr < last.1);
+        last = (div, uerr);
+    }
+    assert!(last.0 < 1e-5 && last.1 < 1e-6, "{last:?}");
+}

@@ -1,0 +1,190 @@
+//! The coupling contract: FluidRole inputs/outputs, checkpoints, determinism, bad input,
+//! bed-level fields, constant flow rate, PCG vs FDM.
+
+use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, SolverKind, WallBc};
+use fluid_proc::role::FluidRole;
+use fluid_proc::{FluidError, FluidSolver};
+use schemas::solver::CoupledSolver;
+use schemas::{Field, FieldMask, NodeFields};
+
+fn small(threads: usize) -> FluidParams {
+    FluidParams {
+        re_tau: 100.0,
+        lx: 2.0,
+        ly: 1.0,
+        z0: 0.0,
+        z1: 1.0,
+        ex: 2,
+        ey: 2,
+        ez: 2,
+        order: 5,
+        z_stretch: 1.3,
+        bottom: WallBc::NoSlip,
+        top: WallBc::FreeSlip,
+        initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.1, seed: 7 },
+        cfl_max: 1.0,
+        threads,
+        ..Default::default()
+    }
+}
+
+fn all_outputs() -> FieldMask {
+    FieldMask::of(&[Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration])
+}
+
+/// Two-way input: a smooth φ and f_pf on the coupling nodes.
+fn feedback(role: &FluidRole, step: u64) -> NodeFields {
+    let g = role.grid().unwrap().clone();
+    let mut f = NodeFields::zeros(role.inputs(), g.n_nodes());
+    let s = step as f64;
+    for k in 0..g.nz() {
+        for j in 0..g.ny() {
+            for i in 0..g.nx() {
+                let q = g.index(i, j, k);
+                let (x, z) = (g.x[i], g.z[k]);
+                f.component_mut(Field::VolumeFraction, 0).unwrap()[q] =
+                    0.05 * (1.0 + (3.1 * x + 0.01 * s).sin()) * (1.0 - z);
+                f.component_mut(Field::FeedbackForce, 0).unwrap()[q] = 0.2 * (x + 0.1 * s).cos() * z;
+            }
+        }
+    }
+    f
+}
+
+fn run(role: &mut FluidRole, from: u64, to: u64, dt: f64) {
+    for step in from..to {
+        let t = role.solver().state.t;
+        let input =
+            if role.inputs().is_empty() { NodeFields::zeros(FieldMask::EMPTY, 0) } else { feedback(role, step) };
+        role.advance(step, t, dt, input.as_ref()).unwrap();
+    }
+}
+
+#[test]
+fn checkpoint_restart_continues_bit_for_bit() {
+    let cfg = small(1).validate().unwrap();
+    let mut a = FluidRole::new(cfg.clone(), all_outputs(), true).unwrap();
+    run(&mut a, 0, 4, 2e-3);
+    let bytes = a.checkpoint();
+    run(&mut a, 4, 8, 2e-3);
+    let mut b = FluidRole::new(cfg, all_outputs(), true).unwrap();
+    b.restore(&bytes).unwrap();
+    run(&mut b, 4, 8, 2e-3);
+    assert_eq!(a.solver().state, b.solver().state, "restart + continue differs from the uninterrupted run");
+    let n = a.solver().n();
+    let (mut pa, mut pb) = (NodeFields::zeros(all_outputs(), n), NodeFields::zeros(all_outputs(), n));
+    a.publish(pa.as_mut()).unwrap();
+    b.publish(pb.as_mut()).unwrap();
+    assert_eq!(pa, pb);
+    assert!(b.restore(&bytes[..bytes.len() - 3]).is_err());
+}
+
+#[test]
+fn same_inputs_and_threads_give_identical_results() {
+    for threads in [1, 2] {
+        let mk = || {
+            let mut r = FluidRole::new(small(threads).validate().unwrap(), all_outputs(), true).unwrap();
+            run(&mut r, 0, 5, 2e-3);
+            r.checkpoint()
+        };
+        assert_eq!(mk(), mk(), "threads = {threads}");
+    }
+}
+
+#[test]
+fn inputs_and_outputs_follow_the_requested_masks() {
+    let cfg = small(1).validate().unwrap();
+    let one_way = FluidRole::new(cfg.clone(), FieldMask::of(&[Field::Velocity]), false).unwrap();
+    assert!(one_way.inputs().is_empty());
+    assert_eq!(one_way.outputs(), FieldMask::of(&[Field::Velocity]));
+    let two_way = FluidRole::new(cfg.clone(), FieldMask::of(&[Field::Velocity]), true).unwrap();
+    assert_eq!(two_way.inputs(), FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]));
+    assert!(FluidRole::new(cfg.clone(), FieldMask::of(&[Field::VolumeFraction]), false).is_err());
+    let g = one_way.grid().unwrap().clone();
+    let p = &cfg.params;
+    assert_eq!((g.nx(), g.ny(), g.nz()), (p.ex * p.order, p.ey * p.order, p.ez * p.order + 1));
+    let vol: f64 = g.wx.iter().sum::<f64>() * g.wy.iter().sum::<f64>() * g.wz.iter().sum::<f64>();
+    assert!((vol - g.volume()).abs() < 1e-13);
+    // publishing a field that was not requested is an error
+    let mut r = one_way;
+    let mut out = NodeFields::zeros(FieldMask::of(&[Field::Vorticity]), g.n_nodes());
+    assert!(r.publish(out.as_mut()).is_err());
+}
+
+#[test]
+fn bad_input_names_the_field_step_and_node() {
+    let mut r = FluidRole::new(small(1).validate().unwrap(), all_outputs(), true).unwrap();
+    let mut input = feedback(&r, 0);
+    input.component_mut(Field::FeedbackForce, 1).unwrap()[17] = f64::NAN;
+    let e = r.advance(0, 0.0, 1e-3, input.as_ref()).unwrap_err();
+    assert_eq!((e.step, e.quantity.as_str(), e.index), (1, "f_pf[1]", 17));
+    let mut input = feedback(&r, 0);
+    input.component_mut(Field::VolumeFraction, 0).unwrap()[3] = 1.5;
+    assert_eq!(r.advance(0, 0.0, 1e-3, input.as_ref()).unwrap_err().quantity, "phi");
+    // a CFL above the limit
+    let e = r.advance(0, 0.0, 10.0, feedback(&r, 0).as_ref()).unwrap_err();
+    assert_eq!(e.quantity, "cfl");
+    assert!(e.value > 1.0);
+    // wrong time
+    assert_eq!(r.advance(0, 5.0, 1e-3, feedback(&r, 0).as_ref()).unwrap_err().quantity, "t");
+}
+
+/// Laminar closed channel: the bed fields at z_b are the exact profile (polynomial in the
+/// element: 1e-12) and τ_xz = ν ∂u/∂z = G (H/2 − z_b).
+#[test]
+fn bed_fields_of_the_laminar_channel_are_exact() {
+    let p = FluidParams { top: WallBc::NoSlip, initial: Initial::Laminar, ..small(1) };
+    let cfg = p.validate().unwrap();
+    let s = FluidSolver::new(cfg.clone()).unwrap();
+    let g = s.ops.mesh.coupling_grid();
+    let zb: Vec<f64> = (0..g.nx() * g.ny()).map(|c| 0.05 + 0.3 * ((c % 7) as f64 / 7.0)).collect();
+    let b = s.bed_fields(&zb).unwrap();
+    for (c, &z) in zb.iter().enumerate() {
+        let u = fluid_proc::init::laminar_u(&cfg, z);
+        assert!((b.u[c] - u).abs() < 1e-12 && b.w[c].abs() < 1e-14);
+        assert!((b.tau_xz[c] - (0.5 - z)).abs() < 1e-12, "{} vs {}", b.tau_xz[c], 0.5 - z);
+    }
+    assert!(matches!(s.bed_fields(&vec![2.0; zb.len()]), Err(FluidError::BedHeight { .. })));
+}
+
+/// Constant flow rate in the closed channel: the bulk velocity is held at the target every
+/// step (1e-12) and the steady driving is the laminar G = 12 ν U_b / H² (1e-9 relative).
+#[test]
+fn constant_flow_rate_holds_the_bulk_velocity() {
+    let p = FluidParams {
+        re_tau: 1.0,
+        top: WallBc::NoSlip,
+        forcing: Forcing::FlowRate { bulk_velocity: 0.4 },
+        initial: Initial::Rest,
+        bdf_order: 2,
+        ..small(1)
+    };
+    let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+    let mut st = s.advance(0.02, None).unwrap();
+    for _ in 0..600 {
+        st = s.advance(0.02, None).unwrap();
+        assert!((st.bulk_velocity - 0.4).abs() < 1e-12);
+    }
+    let g_lam = 12.0 * 1.0 * 0.4;
+    assert!(((st.g_x - g_lam) / g_lam).abs() < 1e-9, "G = {} vs {g_lam}", st.g_x);
+}
+
+/// PCG reproduces the FDM step (pressure and velocity solved to 1e-12 relative) and
+/// reports its iterations.
+#[test]
+fn pcg_and_fdm_steps_agree() {
+    let mut a = FluidSolver::new(small(1).validate().unwrap()).unwrap();
+    let mut b =
+        FluidSolver::new(FluidParams { solver: SolverKind::Pcg, pcg_tol: 1e-12, ..small(1) }.validate().unwrap())
+            .unwrap();
+    for _ in 0..3 {
+        a.advance(2e-3, None).unwrap();
+        let st = b.advance(2e-3, None).unwrap();
+        assert!(st.pressure.iterations > 0 && st.pressure.residual <= 1e-12);
+    }
+    let umax = a.state.u[0].iter().map(|v| v.abs()).fold(0.0, f64::max);
+    for c in 0..3 {
+        let d = a.state.u[c].iter().zip(&b.state.u[c]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-9 * umax, "component {c}: {d}");
+    }
+}
