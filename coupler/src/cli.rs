@@ -58,6 +58,13 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Write a recording's fields, feedback, bed statistics and particles as VTK files
+    /// (`.vtr`, `.vtp`, one `.pvd` series per stream) for ParaView.
+    Export {
+        recording: PathBuf,
+        #[arg(long)]
+        vtk: PathBuf,
+    },
     /// Drive one solver with a recording's inputs; compare its streams with the recording bit
     /// for bit. Exit status 0 only when identical.
     Replay {
@@ -140,6 +147,12 @@ pub fn main() -> ExitCode {
                 println!("{}", serde_json::to_string_pretty(&crate::explain::explain(&scene))?);
             } else {
                 print!("{}", crate::explain::explain_text(&scene));
+            }
+            Ok(())
+        })(),
+        Cmd::Export { recording, vtk } => (|| {
+            for (series, n) in crate::export::export_vtk(&recording, &vtk)? {
+                println!("{series}: {n} files, {}", vtk.join(format!("{series}.pvd")).display());
             }
             Ok(())
         })(),

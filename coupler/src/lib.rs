@@ -3,6 +3,7 @@
 
 pub mod cli;
 pub mod explain;
+pub mod export;
 pub mod handshake;
 pub mod plane;
 pub mod record;
@@ -10,6 +11,7 @@ pub mod replay;
 pub mod roles;
 pub mod scene;
 pub mod supervise;
+pub mod vtk;
 
 use std::collections::BTreeMap;
 

@@ -147,6 +147,39 @@ fn restart_from_a_checkpoint_continues_bit_for_bit() {
     }
 }
 
+#[test]
+fn export_writes_vtk_that_vtk_reads() {
+    let dir = scratch("vtk");
+    let scene = write(&dir, "scene.toml", &tracer_scene(3, "sequential", 0.02));
+    let out = dir.join("out");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let vtk = dir.join("vtk");
+    let o = run_coupler(&["export", out.join("run.mcap").to_str().unwrap(), "--vtk", vtk.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    // VTK's own readers: grid dimensions, a velocity value against the recording, the
+    // particle count and one particle position.
+    let script = r#"
+import sys, vtk
+r = vtk.vtkXMLRectilinearGridReader(); r.SetFileName(sys.argv[1] + "/fluid_fields_00000002.vtr"); r.Update()
+g = r.GetOutput()
+p = vtk.vtkXMLPolyDataReader(); p.SetFileName(sys.argv[1] + "/particle_state_00000002.vtp"); p.Update()
+q = p.GetOutput()
+print(*g.GetDimensions(), repr(g.GetPointData().GetArray("u").GetTuple3(700)[0]), q.GetNumberOfPoints(), repr(q.GetPoint(7)[2]))
+"#;
+    let got = python_with("vtk", script, &[vtk.to_str().unwrap()]);
+    let f: Vec<&str> = got.split_whitespace().collect();
+    assert_eq!(&f[..3], ["24", "12", "25"]);
+    let rec = coupler::record::read_all(&out.join("run.mcap")).unwrap();
+    let sample = |topic: &str| {
+        let m = rec.iter().find(|m| m.0 == topic && coupler::record::parse_field_bytes(&m.2).unwrap().0.step == 2);
+        coupler::record::parse_field_bytes(&m.unwrap().2).unwrap().1
+    };
+    assert_eq!(f[3].parse::<f64>().unwrap(), sample("fluid/fields")[700]);
+    assert_eq!(f[4], "500");
+    assert_eq!(f[5].parse::<f64>().unwrap(), sample("particle/state")[2 * 500 + 7]);
+}
+
 /// The child of `parent` serving `role`, found through /proc.
 fn solver_pid(parent: u32, role: &str) -> Option<u32> {
     let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;

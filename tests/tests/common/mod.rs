@@ -66,14 +66,18 @@ pub fn text(o: &Output) -> String {
 /// Runs a Python script with the `mcap` package (installing it if missing) and returns its
 /// stdout; the reader is independent of this project's code.
 pub fn python_mcap(script: &str, args: &[&str]) -> String {
-    let has = Command::new("python3").args(["-c", "import mcap"]).status().map(|s| s.success()).unwrap_or(false);
+    python_with("mcap", script, args)
+}
+
+/// Runs a Python script that imports `package` (installed with pip if missing).
+pub fn python_with(package: &str, script: &str, args: &[&str]) -> String {
+    let has = Command::new("python3").args(["-c", &format!("import {package}")]).status().is_ok_and(|s| s.success());
     if !has {
         let ok = Command::new("python3")
-            .args(["-m", "pip", "install", "--quiet", "mcap"])
+            .args(["-m", "pip", "install", "--quiet", package])
             .status()
-            .map(|s| s.success())
-            .unwrap_or(false);
-        assert!(ok, "the Python `mcap` package is needed (pip install mcap)");
+            .is_ok_and(|s| s.success());
+        assert!(ok, "the Python `{package}` package is needed (pip install {package})");
     }
     let o = Command::new("python3").arg("-c").arg(script).args(args).output().expect("python3 runs");
     assert!(o.status.success(), "python reader failed: {}", text(&o));
