@@ -47,28 +47,24 @@ pub fn hex_layer(cfg: &Config, rng: &mut Rng) -> Particles {
     for j in 0..ny {
         for i in 0..nx {
             let x = (i as f64 + 0.5 * (j % 2) as f64) * ax;
-            let lift = if (i + j * nx) % 2 == 1 {
-                rng.range(0.5 * d, d)
-            } else {
-                0.0
-            };
-            p.push(
-                [x, (j as f64 + 0.5) * ay, dom.z0 + 0.5 * d + lift],
-                d,
-                cfg.beta,
-                true,
-            );
+            let lift = if (i + j * nx) % 2 == 1 { rng.range(0.5 * d, d) } else { 0.0 };
+            p.push([x, (j as f64 + 0.5) * ay, dom.z0 + 0.5 * d + lift], d, cfg.beta, true);
         }
     }
     p
 }
+
+/// "At rest": rms speed of the mobile particles below this fraction of the Stokes settling
+/// speed. The tangential law (eq. 35) has no static friction, so a bed creeps slowly (speed ≈
+/// load/η_t) instead of freezing; a strict max-speed criterion would never be met.
+pub const REST_RMS: f64 = 0.01;
 
 /// Outcome of a sedimentation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SettleReport {
     pub steps: u64,
     pub time: f64,
-    /// Largest mobile speed at the end, relative to the Stokes settling speed.
+    /// rms speed of the mobile particles at the end, relative to the Stokes settling speed.
     pub final_speed: f64,
 }
 
@@ -90,10 +86,7 @@ pub fn generate(cfg: &Config) -> Result<(Particles, SettleReport), DemError> {
         return Err(ParamError::new(
             "bed.n_particles",
             cfg.n_particles,
-            format!(
-                "a count whose loose initial stack fits below bed.lz (needs lz >= {:.4})",
-                top + d_max
-            ),
+            format!("a count whose loose initial stack fits below bed.lz (needs lz >= {:.4})", top + d_max),
         )
         .into());
     }
@@ -114,8 +107,8 @@ pub fn generate(cfg: &Config) -> Result<(Particles, SettleReport), DemError> {
     Ok((p, report))
 }
 
-/// Lets the mobile particles settle in fluid at rest until the fastest moves slower than
-/// 1e-3 of the Stokes settling speed (checked every 200 steps).
+/// Lets the mobile particles settle in fluid at rest until at rest ([`REST_RMS`], checked every
+/// 200 steps).
 pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemError> {
     let mut c = cfg.clone();
     c.model = Model {
@@ -132,25 +125,17 @@ pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemErro
     let t_max = 50.0 * (c.domain.z1 - c.domain.z0) / w_s + 200.0 * c.derived().tau_p;
     let mut dem = Dem::new(c, std::mem::take(p))?;
     let dt = dem.cfg.dt;
+    let n_mobile = dem.p.n_mobile().max(1) as f64;
     let mut speed = f64::INFINITY;
-    while dem.time < t_max {
+    while dem.time < t_max && speed >= REST_RMS {
         for _ in 0..200 {
             dem.step(dt, &FluidSource::Quiescent)?;
         }
-        speed = (0..dem.p.len())
-            .filter(|i| !dem.p.fixed[*i])
-            .map(|i| crate::vec3::norm(dem.p.v[i]))
-            .fold(0.0, f64::max)
-            / w_s;
-        if speed < 1e-3 {
-            break;
-        }
+        let v2: f64 =
+            (0..dem.p.len()).filter(|i| !dem.p.fixed[*i]).map(|i| crate::vec3::dot(dem.p.v[i], dem.p.v[i])).sum();
+        speed = (v2 / n_mobile).sqrt() / w_s;
     }
-    let report = SettleReport {
-        steps: dem.steps,
-        time: dem.time,
-        final_speed: speed,
-    };
+    let report = SettleReport { steps: dem.steps, time: dem.time, final_speed: speed };
     *p = std::mem::take(&mut dem.p);
     for (v, w) in p.v.iter_mut().zip(p.omega.iter_mut()) {
         *v = [0.0; 3];
@@ -167,11 +152,7 @@ pub fn phi_profile(p: &Particles, lx: f64, ly: f64, z0: f64, h: f64, n: usize) -
         // ∫ π (r² − (z − zc)²) dz between a and b, clipped to the sphere
         let cap = |a: f64, b: f64| {
             let (a, b) = ((a - zc).max(-r), (b - zc).min(r));
-            if b <= a {
-                0.0
-            } else {
-                std::f64::consts::PI * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0)
-            }
+            if b <= a { 0.0 } else { std::f64::consts::PI * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0) }
         };
         let k0 = (((zc - r - z0) / h).floor().max(0.0)) as usize;
         let k1 = (((zc + r - z0) / h).floor() as usize).min(n.saturating_sub(1));
@@ -191,14 +172,7 @@ pub fn interior_packing(p: &Particles, cfg: &Config) -> (f64, Vec<f64>) {
     let n = ((cfg.domain.z1 - cfg.domain.z0) / h).ceil() as usize;
     let prof = phi_profile(p, cfg.domain.lx, cfg.domain.ly, cfg.domain.z0, h, n);
     let top = prof.iter().rposition(|v| *v >= 0.3).unwrap_or(0);
-    let (k0, k1) = (
-        (3.0 * d / h) as usize,
-        top.saturating_sub((2.0 * d / h) as usize),
-    );
-    let mean = if k1 > k0 {
-        prof[k0..k1].iter().sum::<f64>() / (k1 - k0) as f64
-    } else {
-        f64::NAN
-    };
+    let (k0, k1) = ((3.0 * d / h) as usize, top.saturating_sub((2.0 * d / h) as usize));
+    let mean = if k1 > k0 { prof[k0..k1].iter().sum::<f64>() / (k1 - k0) as f64 } else { f64::NAN };
     (mean, prof)
 }

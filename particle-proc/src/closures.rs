@@ -99,9 +99,7 @@ mod tests {
         assert_eq!(drag_factor(DragLaw::SchillerNaumann, 0.0, 0.0, 0.0), 1.0);
         assert_eq!(drag_factor(DragLaw::D1, 0.0, 0.0, 0.0), 1.0);
         // D2 at δ' = 0: 1 + 0.138 + 9/16 (eq. 13).
-        assert!(
-            (drag_factor(DragLaw::D2, 0.0, 0.0, gap(-0.3, 1.0)) - (1.138 + 0.5625)).abs() < 1e-15
-        );
+        assert!((drag_factor(DragLaw::D2, 0.0, 0.0, gap(-0.3, 1.0)) - (1.138 + 0.5625)).abs() < 1e-15);
         // Far from the bed D2 becomes Schiller–Naumann (α_D → 0.15, β_D → 0.687; the wall term
         // 9/(16(1 + 2δ')) decays like 1/δ', hence 1e-5 at δ' = 1e6).
         let far = drag_factor(DragLaw::D2, 50.0, 0.0, 1e6);
@@ -121,8 +119,7 @@ mod tests {
     fn values_at_fixed_points() {
         // Eq. 10 at Re_p = 100, φ = 0.1: (0.8/0.729)(1 + 0.15·100^0.687 + 0.42/(1 + 42500·100^−1.16)).
         let re: f64 = 100.0;
-        let expect =
-            0.8 / 0.729 * (1.0 + 0.15 * re.powf(0.687) + 0.42 / (1.0 + 42500.0 * re.powf(-1.16)));
+        let expect = 0.8 / 0.729 * (1.0 + 0.15 * re.powf(0.687) + 0.42 / (1.0 + 42500.0 * re.powf(-1.16)));
         assert!((drag_factor(DragLaw::D1, re, 0.1, 0.0) / expect - 1.0).abs() < 1e-14);
         // Eq. 15 corrected, δ' = 1: β_D = 0.687 + 0.066·0.24·e^−1.
         let (a, b) = zeng_alpha_beta(1.0);
@@ -141,10 +138,7 @@ mod tests {
     fn continuous_where_the_formulas_are() {
         // Φ at φ = 0.2 ± ε (eq. 10): the two branches meet.
         let eps = 1e-9;
-        let (lo, hi) = (
-            drag_factor(DragLaw::D1, 5.0, 0.2 - eps, 0.0),
-            drag_factor(DragLaw::D1, 5.0, 0.2 + eps, 0.0),
-        );
+        let (lo, hi) = (drag_factor(DragLaw::D1, 5.0, 0.2 - eps, 0.0), drag_factor(DragLaw::D1, 5.0, 0.2 + eps, 0.0));
         assert!((lo - hi).abs() < 1e-8, "{lo} vs {hi}");
         assert!((phi_factor(0.2 + eps) - 1.172).abs() < 2e-4);
         // Re_r < 1 Stokes branch joins the 1 ≤ Re_r < 10 row up to its C_t3 term.
@@ -159,10 +153,7 @@ mod tests {
         // δ → 0⁺ joins δ < 0 for D2 and lift.
         let re = 3.0;
         assert!(
-            (drag_factor(DragLaw::D2, re, 0.0, gap(1e-12, 1.0))
-                - drag_factor(DragLaw::D2, re, 0.0, 0.0))
-            .abs()
-                < 1e-10
+            (drag_factor(DragLaw::D2, re, 0.0, gap(1e-12, 1.0)) - drag_factor(DragLaw::D2, re, 0.0, 0.0)).abs() < 1e-10
         );
         assert!((lift_coefficient(re, gap(1e-12, 1.0)) - lift_coefficient(re, 0.0)).abs() < 1e-8);
     }

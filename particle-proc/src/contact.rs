@@ -10,12 +10,20 @@
 //! * spring: `k_c ∫ δ⁺ dt` by the trapezoid rule, cut at the zero crossing.
 //!
 //! Both are second order, also across onset and release, which is what makes the measured
-//! restitution converge at second order (VERIFICATION.md).
+//! restitution converge at second order (VERIFICATION.md). The instantaneous normal force
+//! for the next position update is evaluated after the velocity update
+//! ([`ContactLaw::normal_force`]): with a predicted velocity instead, the dashpot of a
+//! particle with many contacts goes unstable at t_c/Δt ≈ 10.
 //!
-//! The tangential force (eq. 35) gets the impulse `min(μ_c |J_n|, η_t |v̄_t| τ_c)` opposite the
-//! mean tangential slip `v̄_t`, where `τ_c` is the part of the step in contact; the rolling
-//! torque (eq. 41) gets `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of
-//! PHYSICS.md (rolling friction never reverses ω_Δ within a step).
+//! The tangential force (eq. 35) gets the impulse `min(μ_c |J_n|, η_t |v_t| τ_c / (1 + h/2))`
+//! opposite the slip `v_t` at the start of the step, where `τ_c` is the part of the step in
+//! contact and `h = η_t τ_c Σ n_k/m_t,k` (n_k the contacts of each side, m_t,k its slip mass
+//! m/(1 + m r²/I)): the viscous branch is the trapezoidal (Crank–Nicolson) update of the
+//! slip, shared among the contacts of a particle, so that it stays stable in a dense bed where
+//! the explicit η_t = η_n damping would exceed 2/Δt. The rolling torque (eq. 41) gets
+//! `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of PHYSICS.md (rolling
+//! friction never reverses ω_Δ within a step). Their instantaneous values for the next
+//! position update are these impulses over Δt.
 
 use crate::vec3::*;
 
@@ -47,12 +55,11 @@ pub struct Body {
     pub r: f64,
     pub m: f64,
     pub inertia: f64,
-    /// Mean velocity over the step, end-of-step predicted velocity, start-of-step velocity.
-    pub v_mid: V3,
-    pub v_end: V3,
-    pub w_mid: V3,
-    pub w_end: V3,
+    /// Velocity and angular velocity at the start of the step.
+    pub v_start: V3,
     pub w_start: V3,
+    /// n_contacts / m_t (0 for a wall or a fixed particle): the share of the slip mobility.
+    pub slip_mobility: f64,
 }
 
 /// What one contact gives to particle `i`.
@@ -121,13 +128,15 @@ impl ContactLaw {
         let mut imp = scale(nm, -jn);
         let mut ang = [0.0; 3];
         if frac > 0.0 && (self.tangential || self.rolling_on) {
-            // eq. 26 with the mean velocities of the step
-            let rot = cross(add(scale(i.w_mid, i.r), scale(j.w_mid, j.r)), nm);
-            let vij = add(sub(i.v_mid, j.v_mid), rot);
+            // eq. 26 at the start of the step
+            let rot = cross(add(scale(i.w_start, i.r), scale(j.w_start, j.r)), nm);
+            let vij = add(sub(i.v_start, j.v_start), rot);
             let vt = axpy(vij, -dot(vij, nm), nm); // eq. 27
             let vt_n = norm(vt);
             if self.tangential && vt_n > 0.0 {
-                let jt = (self.mu * jn.abs()).min(eta * vt_n * frac * dt); // eq. 35
+                let tau = frac * dt;
+                let h = eta * tau * (i.slip_mobility + j.slip_mobility);
+                let jt = (self.mu * jn.abs()).min(eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
                 let jt_v = scale(vt, -jt / vt_n);
                 imp = add(imp, jt_v);
                 if self.rotation {
@@ -147,33 +156,28 @@ impl ContactLaw {
         acc.ang_impulse = add(acc.ang_impulse, ang);
         if d1 > 0.0 {
             acc.n_contacts += 1;
-            let rot = cross(add(scale(i.w_end, i.r), scale(j.w_end, j.r)), n1);
-            let vij = add(sub(i.v_end, j.v_end), rot);
-            let vn = dot(vij, n1);
-            let fn_ = k * d1 + eta * vn; // eq. 30
-            let mut f = scale(n1, -fn_);
-            let mut t = [0.0; 3];
-            let vt = axpy(vij, -vn, n1);
-            let vt_n = norm(vt);
-            if self.tangential && vt_n > 0.0 {
-                let ft = (self.mu * fn_.abs()).min(eta * vt_n);
-                let ft_v = scale(vt, -ft / vt_n);
-                f = add(f, ft_v);
-                if self.rotation {
-                    t = add(t, scale(cross(n1, ft_v), i.r));
-                }
+            if dt > 0.0 {
+                // tangential and rolling for the next position update: their mean over the step
+                acc.force = axpy(acc.force, 1.0 / dt, add(imp, scale(nm, jn)));
+                acc.torque = axpy(acc.torque, 1.0 / dt, ang);
             }
-            if self.rolling_on {
-                let wd = sub(i.w_end, j.w_end);
-                let wd_n = norm(wd);
-                if wd_n > 0.0 {
-                    t = axpy(t, -self.rolling * fn_.abs() * pair.r_roll / wd_n, wd);
-                }
-            }
-            acc.force = add(acc.force, f);
-            acc.torque = add(acc.torque, t);
         }
         d1.max(0.0)
+    }
+
+    /// Instantaneous normal force on `i` (eq. 30) at separation `r` (from `i` to its partner)
+    /// and relative velocity `v_ij` = v_i − v_j; evaluated with the end-of-step velocities, which
+    /// keeps the dashpot stable in dense packings.
+    #[inline(always)]
+    pub fn normal_force(&self, r: V3, reach: f64, m_eff: f64, zeta: f64, v_ij: V3) -> V3 {
+        let dist = norm(r);
+        let d = reach - dist;
+        if d <= 0.0 {
+            return [0.0; 3];
+        }
+        let n = scale(r, 1.0 / dist);
+        let eta = 2.0 * zeta * (self.k * m_eff).sqrt();
+        scale(n, -(self.k * d + eta * dot(v_ij, n)))
     }
 }
 

@@ -19,10 +19,7 @@ pub struct Cell {
 fn periodic_axis(c: &[f64], l: f64, x: f64) -> ([usize; 2], f64) {
     let n = c.len();
     let xi = (x - c[0]).rem_euclid(l);
-    let i = c
-        .partition_point(|v| v - c[0] <= xi)
-        .saturating_sub(1)
-        .min(n - 1);
+    let i = c.partition_point(|v| v - c[0] <= xi).saturating_sub(1).min(n - 1);
     let (lo, hi) = (c[i] - c[0], if i + 1 == n { l } else { c[i + 1] - c[0] });
     ([i, (i + 1) % n], ((xi - lo) / (hi - lo)).clamp(0.0, 1.0))
 }
@@ -42,12 +39,7 @@ pub fn locate(g: &CouplingGrid, x: [f64; 3]) -> Cell {
     let (i, fx) = periodic_axis(&g.x, g.lx, x[0]);
     let (j, fy) = periodic_axis(&g.y, g.ly, x[1]);
     let (k, fz) = wall_axis(&g.z, x[2]);
-    Cell {
-        i,
-        j,
-        k,
-        f: [fx, fy, fz],
-    }
+    Cell { i, j, k, f: [fx, fy, fz] }
 }
 
 /// Trilinear interpolation of one component (`n_nodes` values in grid order).
@@ -90,9 +82,7 @@ impl BedSurface {
     pub const LEVEL: f64 = 0.1;
 
     pub fn flat(g: &CouplingGrid) -> Self {
-        Self {
-            zb: vec![g.z[0]; g.nx() * g.ny()],
-        }
+        Self { zb: vec![g.z[0]; g.nx() * g.ny()] }
     }
 
     pub fn from_phi(g: &CouplingGrid, phi: &[f64], level: f64) -> Self {
@@ -134,15 +124,7 @@ mod tests {
         let y = vec![0.1, 0.4, 0.9];
         let z = vec![0.0, 0.05, 0.2, 0.6, 1.0];
         let w = |c: &Vec<f64>| vec![1.0; c.len()];
-        CouplingGrid::new(
-            x.clone(),
-            y.clone(),
-            z.clone(),
-            (w(&x), w(&y), w(&z)),
-            2.0,
-            1.2,
-        )
-        .unwrap()
+        CouplingGrid::new(x.clone(), y.clone(), z.clone(), (w(&x), w(&y), w(&z)), 2.0, 1.2).unwrap()
     }
 
     #[test]
@@ -158,12 +140,7 @@ mod tests {
                 }
             }
         }
-        for p in [
-            [0.2, 0.2, 0.01],
-            [1.3, 0.7, 0.9],
-            [0.5, 0.4, 0.2],
-            [1.59, 0.85, 0.999],
-        ] {
+        for p in [[0.2, 0.2, 0.01], [1.3, 0.7, 0.9], [0.5, 0.4, 0.2], [1.59, 0.85, 0.999]] {
             let c = locate(&g, p);
             let e = (interpolate(&g, &c, &v) - f(p[0], p[1], p[2])).abs();
             assert!(e < 1e-13, "{p:?}: {e}");
@@ -194,10 +171,6 @@ mod tests {
         let b = BedSurface::from_phi(&g, &phi, 0.1);
         // φ = 0.1 at z = 0.5 − 0.2/6 on the line 0.6 → 0 between 0.3 and 0.5 (nodes at 0.4, 0.5).
         let expect = 0.4 + (0.3 - 0.1) / 0.3 * 0.1;
-        assert!(
-            (b.at(&g, 0.37, 0.91) - expect).abs() < 1e-12,
-            "{}",
-            b.at(&g, 0.37, 0.91)
-        );
+        assert!((b.at(&g, 0.37, 0.91) - expect).abs() < 1e-12, "{}", b.at(&g, 0.37, 0.91));
     }
 }

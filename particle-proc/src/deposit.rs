@@ -25,10 +25,7 @@ impl Kernel {
     pub fn new(widths: [f64; 3], epsilon: f64) -> Self {
         let s = 2.0 * (2.0 * std::f64::consts::LN_2).sqrt();
         let r = (-epsilon.ln() / std::f64::consts::LN_2).sqrt();
-        Self {
-            sigma: widths.map(|w| w / s),
-            rc: widths.map(|w| 0.5 * w * r),
-        }
+        Self { sigma: widths.map(|w| w / s), rc: widths.map(|w| 0.5 * w * r) }
     }
 }
 
@@ -41,12 +38,7 @@ pub struct AxisWeights {
 
 impl AxisWeights {
     fn normalise(mut self, w: &[f64]) -> Self {
-        let s: f64 = self
-            .idx
-            .iter()
-            .zip(&self.g)
-            .map(|(i, g)| g * w[*i as usize])
-            .sum();
+        let s: f64 = self.idx.iter().zip(&self.g).map(|(i, g)| g * w[*i as usize]).sum();
         for g in &mut self.g {
             *g /= s;
         }
@@ -54,10 +46,7 @@ impl AxisWeights {
     }
     /// Weight of node `i` (0 when untouched).
     pub fn at(&self, i: usize) -> f64 {
-        self.idx
-            .iter()
-            .position(|v| *v as usize == i)
-            .map_or(0.0, |n| self.g[n])
+        self.idx.iter().position(|v| *v as usize == i).map_or(0.0, |n| self.g[n])
     }
 }
 
@@ -137,15 +126,8 @@ fn max_spacing(c: &[f64], l: Option<f64>) -> f64 {
 
 impl Depositor {
     pub fn new(g: &CouplingGrid, kernel: Kernel) -> Self {
-        let h = [
-            max_spacing(&g.x, Some(g.lx)),
-            max_spacing(&g.y, Some(g.ly)),
-            max_spacing(&g.z, None),
-        ];
-        Self {
-            kernel,
-            rc: [0, 1, 2].map(|a| kernel.rc[a].max(h[a])),
-        }
+        let h = [max_spacing(&g.x, Some(g.lx)), max_spacing(&g.y, Some(g.ly)), max_spacing(&g.z, None)];
+        Self { kernel, rc: [0, 1, 2].map(|a| kernel.rc[a].max(h[a])) }
     }
 
     pub fn stencil(&self, g: &CouplingGrid, p: [f64; 3]) -> Stencil {
@@ -159,14 +141,7 @@ impl Depositor {
 
     /// Deposits `ncomp` values per particle (`vals[p·ncomp + c]`) onto the 3-D nodes:
     /// `out[c·n_nodes + node] = Σ_p G_p(node) vals[p, c]`, G normalised as above.
-    pub fn deposit(
-        &self,
-        g: &CouplingGrid,
-        st: &[Stencil],
-        vals: &[f64],
-        ncomp: usize,
-        out: &mut [f64],
-    ) {
+    pub fn deposit(&self, g: &CouplingGrid, st: &[Stencil], vals: &[f64], ncomp: usize, out: &mut [f64]) {
         let (nx, ny, nz) = (g.nx(), g.ny(), g.nz());
         let (plane, n) = (nx * ny, g.n_nodes());
         assert_eq!(out.len(), ncomp * n, "output sized for {ncomp} components");
@@ -211,21 +186,14 @@ impl Depositor {
             .collect();
         for (k, buf) in planes.iter().enumerate() {
             for c in 0..ncomp {
-                out[c * n + k * plane..c * n + (k + 1) * plane]
-                    .copy_from_slice(&buf[c * plane..(c + 1) * plane]);
+                out[c * n + k * plane..c * n + (k + 1) * plane].copy_from_slice(&buf[c * plane..(c + 1) * plane]);
             }
         }
     }
 
     /// 2-D deposition on the x–y nodes, the z-integral of the 3-D one (eq. 45):
     /// `out[c·nx·ny + i + nx j] = Σ_p g_x g_y vals[p, c]`.
-    pub fn deposit_xy(
-        &self,
-        g: &CouplingGrid,
-        st: &[Stencil],
-        vals: &[f64],
-        ncomp: usize,
-    ) -> Vec<f64> {
+    pub fn deposit_xy(&self, g: &CouplingGrid, st: &[Stencil], vals: &[f64], ncomp: usize) -> Vec<f64> {
         let (nx, plane) = (g.nx(), g.nx() * g.ny());
         let mut out = vec![0.0; ncomp * plane];
         for (p, s) in st.iter().enumerate() {

@@ -17,13 +17,7 @@ pub struct StepError {
 
 impl StepError {
     pub fn into_solver(self, step: u64) -> SolverError {
-        SolverError::new(
-            step,
-            self.quantity,
-            self.index as u64,
-            self.value,
-            self.message,
-        )
+        SolverError::new(step, self.quantity, self.index as u64, self.value, self.message)
     }
 }
 

@@ -61,19 +61,13 @@ impl Hydro {
             out.force = add(out.force, scale(sub(self.g, s.grad_p), vp)); // eq. 8
         }
         if let Some(law) = m.drag {
-            let f = scale(
-                rel,
-                3.0 * PI * d / self.re_tau * drag_factor(law, re, s.phi, dp),
-            ); // eqs. 9, 12
+            let f = scale(rel, 3.0 * PI * d / self.re_tau * drag_factor(law, re, s.phi, dp)); // eqs. 9, 12
             out.force = add(out.force, f);
             out.feedback = add(out.feedback, f);
         }
         if m.lift {
             let cl = lift_coefficient(re, dp);
-            let f = scale(
-                cross(rel, s.omega),
-                PI / 8.0 * cl * d * d * (dp * d + 0.5 * d),
-            ); // eq. 16
+            let f = scale(cross(rel, s.omega), PI / 8.0 * cl * d * d * (dp * d + 0.5 * d)); // eq. 16
             out.force = add(out.force, f);
             out.feedback = add(out.feedback, f);
         }

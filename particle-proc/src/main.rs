@@ -1,1 +1,97 @@
-fn main() {}
+//! `particle-proc`: the process shell of the DEM solver. Subcommands: `verify` (the
+//! verification suite), `explain` (derived numbers of a `[particles]` section), `bed`
+//! (generate and save a bed). The coordinator adds `serve` (the IPC shell) here.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use particle_proc::params::ParticleParams;
+use particle_proc::verify::{self, Suite};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "particle-proc", about = "bedload DEM particle solver")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the verification cases; prints case, quantity, measured, reference, tolerance, pass.
+    Verify {
+        /// Print a JSON array of rows instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Only the quick cases (smaller bed), as in the tests.
+        #[arg(long)]
+        quick: bool,
+    },
+    /// Print the derived numbers (Ga, θ_cr, t_c, Δt limit, …) of a `[particles]` TOML file.
+    Explain {
+        /// TOML holding the `[particles]` section keys at top level (defaults if omitted).
+        params: Option<PathBuf>,
+    },
+    /// Generate the bed of a `[particles]` TOML file and save it.
+    Bed {
+        params: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn load(path: &Option<PathBuf>) -> Result<ParticleParams> {
+    Ok(match path {
+        Some(p) => {
+            let s = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&s).with_context(|| format!("parsing {}", p.display()))?
+        }
+        None => ParticleParams::default(),
+    })
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Verify { json, quick } => {
+            let suite = if quick { Suite::Quick } else { Suite::Full };
+            let rows = verify::run(suite, |name| eprintln!("running {name} ..."));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                println!(
+                    "{:<44} {:<44} {:>14} {:>14} {:>10} pass",
+                    "case", "quantity", "measured", "reference", "tolerance"
+                );
+                for r in &rows {
+                    println!(
+                        "{:<44} {:<44} {:>14.6e} {:>14.6e} {:>10.3e} {}",
+                        r.case, r.quantity, r.measured, r.reference, r.tolerance, r.pass
+                    );
+                }
+            }
+            let failed = rows.iter().filter(|r| !r.pass).count();
+            if failed > 0 {
+                bail!("{failed} of {} verification rows failed", rows.len());
+            }
+            eprintln!("all {} rows pass", rows.len());
+        }
+        Command::Explain { params } => {
+            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!("particles.{e}"))?;
+            for (k, v) in cfg.derived().rows() {
+                println!("{k:<16} {v:.6e}");
+            }
+        }
+        Command::Bed { params, out } => {
+            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!("particles.{e}"))?;
+            let (bed, rep) = particle_proc::bedgen::generate(&cfg)?;
+            bed.save(&out)?;
+            eprintln!(
+                "{} particles, settled in {} steps (t = {:.4}), saved to {}",
+                bed.len(),
+                rep.steps,
+                rep.time,
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}

@@ -40,10 +40,7 @@ pub struct NeighborList {
 
 impl NeighborList {
     pub fn new(skin: f64) -> Self {
-        Self {
-            skin,
-            ..Default::default()
-        }
+        Self { skin, ..Default::default() }
     }
 
     pub fn neighbors(&self, i: usize) -> &[u32] {
@@ -56,13 +53,10 @@ impl NeighborList {
             return true;
         }
         let lim2 = 0.25 * self.skin * self.skin;
-        p.x.par_iter()
-            .zip(self.x_ref.par_iter())
-            .with_min_len(4096)
-            .any(|(a, b)| {
-                let d = min_image(*b, *a, dom.lx, dom.ly);
-                d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > lim2
-            })
+        p.x.par_iter().zip(self.x_ref.par_iter()).with_min_len(4096).any(|(a, b)| {
+            let d = min_image(*b, *a, dom.lx, dom.ly);
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > lim2
+        })
     }
 
     /// Rebuild: pairs with centre distance < (d_i + d_j)/2 + skin; fixed–fixed pairs and rows of
@@ -74,11 +68,7 @@ impl NeighborList {
         let ncx = ((dom.lx / cell).floor() as usize).max(1);
         let ncy = ((dom.ly / cell).floor() as usize).max(1);
         let ncz = (((dom.z1 - dom.z0) / cell).floor() as usize).max(1);
-        let (hx, hy, hz) = (
-            dom.lx / ncx as f64,
-            dom.ly / ncy as f64,
-            (dom.z1 - dom.z0) / ncz as f64,
-        );
+        let (hx, hy, hz) = (dom.lx / ncx as f64, dom.ly / ncy as f64, (dom.z1 - dom.z0) / ncz as f64);
         let cell_of = |x: V3| -> (usize, usize, usize) {
             let cx = ((x[0] / hx).floor() as isize).rem_euclid(ncx as isize) as usize;
             let cy = ((x[1] / hy).floor() as isize).rem_euclid(ncy as isize) as usize;

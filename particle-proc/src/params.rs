@@ -28,13 +28,7 @@ pub struct PhysicsParams {
 
 impl Default for PhysicsParams {
     fn default() -> Self {
-        Self {
-            re_tau: 180.0,
-            d_p: 0.025,
-            beta: 1.57,
-            shields: 0.0914,
-            g: [1.0, 0.0, 0.0],
-        }
+        Self { re_tau: 180.0, d_p: 0.025, beta: 1.57, shields: 0.0914, g: [1.0, 0.0, 0.0] }
     }
 }
 
@@ -61,15 +55,7 @@ pub struct CollisionParams {
 
 impl Default for CollisionParams {
     fn default() -> Self {
-        Self {
-            k_c: 507.0,
-            e_n: 0.3,
-            e_n_wall: None,
-            mu_c: 0.4,
-            rolling: 0.06,
-            max_overlap: 0.2,
-            skin: 0.3,
-        }
+        Self { k_c: 507.0, e_n: 0.3, e_n_wall: None, mu_c: 0.4, rolling: 0.06, max_overlap: 0.2, skin: 0.3 }
     }
 }
 
@@ -128,10 +114,7 @@ pub struct DepositionParams {
 
 impl Default for DepositionParams {
     fn default() -> Self {
-        Self {
-            widths: [9.0, 3.0, 1.2],
-            epsilon: 1e-3,
-        }
+        Self { widths: [9.0, 3.0, 1.2], epsilon: 1e-3 }
     }
 }
 
@@ -149,11 +132,7 @@ pub struct TimeParams {
 
 impl Default for TimeParams {
     fn default() -> Self {
-        Self {
-            dt: None,
-            substeps: 0,
-            min_steps_per_contact: 10.0,
-        }
+        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0 }
     }
 }
 
@@ -269,36 +248,15 @@ impl Model {
             rolling: true,
             coupling: Coupling::TwoWay,
         };
-        let no_rot = Model {
-            rotation: false,
-            hydro_torque: false,
-            rolling: false,
-            ..el3
-        };
+        let no_rot = Model { rotation: false, hydro_torque: false, rolling: false, ..el3 };
         Ok(match name {
             "EL3" => el3,
-            "EL3a" => Model {
-                drag: Some(DragLaw::D1),
-                lift: false,
-                ..el3
-            },
+            "EL3a" => Model { drag: Some(DragLaw::D1), lift: false, ..el3 },
             "EL3b" => no_rot,
-            "EL3c" => Model {
-                tangential: false,
-                ..no_rot
-            },
-            "EL3d" => Model {
-                tangential: false,
-                lift: false,
-                drag: Some(DragLaw::D1),
-                ..no_rot
-            },
+            "EL3c" => Model { tangential: false, ..no_rot },
+            "EL3d" => Model { tangential: false, lift: false, drag: Some(DragLaw::D1), ..no_rot },
             "EL3e" => Model { lift: false, ..el3 },
-            "EL3f" => Model {
-                tangential: false,
-                lift: false,
-                ..no_rot
-            },
+            "EL3f" => Model { tangential: false, lift: false, ..no_rot },
             "dry" => Model {
                 undisturbed: false,
                 drag: None,
@@ -309,11 +267,7 @@ impl Model {
                 ..el3
             },
             _ => {
-                return Err(ParamError::new(
-                    "model.preset",
-                    format!("{name:?}"),
-                    Self::PRESETS,
-                ));
+                return Err(ParamError::new("model.preset", format!("{name:?}"), Self::PRESETS));
             }
         })
     }
@@ -333,6 +287,26 @@ impl Model {
     /// The volume fraction at particles is needed: F_d1 (eq. 10).
     pub fn needs_phi(&self) -> bool {
         self.drag == Some(DragLaw::D1)
+    }
+    /// The fluid fields the enabled terms read ("model only what a scene requires"): u for
+    /// any hydrodynamic term, ∇p only for F_un (eq. 8), ω only for lift or torque, Du/Dt
+    /// only for added mass (eq. 21); none for a dry scene.
+    pub fn fluid_fields(&self) -> schemas::FieldMask {
+        use schemas::{Field, FieldMask};
+        if !self.hydrodynamic() || self.coupling == Coupling::Dry {
+            return FieldMask::EMPTY;
+        }
+        let mut f = FieldMask::of(&[Field::Velocity]);
+        if self.undisturbed {
+            f = f.with(Field::PressureGradient);
+        }
+        if self.needs_vorticity() {
+            f = f.with(Field::Vorticity);
+        }
+        if self.added_mass {
+            f = f.with(Field::MaterialAcceleration);
+        }
+        f
     }
 }
 
@@ -478,11 +452,7 @@ impl ParticleParams {
             "one_way" => Coupling::OneWay,
             "dry" => Coupling::Dry,
             s => {
-                return Err(ParamError::new(
-                    "model.coupling",
-                    format!("{s:?}"),
-                    "one of two_way, one_way, dry",
-                ));
+                return Err(ParamError::new("model.coupling", format!("{s:?}"), "one of two_way, one_way, dry"));
             }
         };
         if !model.rotation {
@@ -513,38 +483,24 @@ impl ParticleParams {
         let cutoff = d_max * (1.0 + skin);
         for (key, l) in [("bed.lx", lx), ("bed.ly", ly)] {
             if l < 2.0 * cutoff {
-                return Err(ParamError::new(
-                    key,
-                    l,
-                    format!(">= 2 (d_max + skin) = {}", 2.0 * cutoff),
-                ));
+                return Err(ParamError::new(key, l, format!(">= 2 (d_max + skin) = {}", 2.0 * cutoff)));
             }
         }
         if lz < 2.0 * d_max {
-            return Err(ParamError::new(
-                "bed.lz",
-                lz,
-                format!(">= 2 d_max = {}", 2.0 * d_max),
-            ));
-        }
-        let depth = check::non_negative("bed.depth", b.depth)?;
-        if depth > lz {
-            return Err(ParamError::new(
-                "bed.depth",
-                depth,
-                format!("<= bed.lz = {lz}"),
-            ));
+            return Err(ParamError::new("bed.lz", lz, format!(">= 2 d_max = {}", 2.0 * d_max)));
         }
         let n_particles = match b.n_particles {
             Some(n) => n,
-            None => (0.6 * lx * ly * depth / volume(d_p)).round() as usize,
+            None => {
+                let depth = check::non_negative("bed.depth", b.depth)?;
+                if depth > lz {
+                    return Err(ParamError::new("bed.depth", depth, format!("<= bed.lz = {lz}")));
+                }
+                (0.6 * lx * ly * depth / volume(d_p)).round() as usize
+            }
         };
         if n_particles > u32::MAX as usize / 2 {
-            return Err(ParamError::new(
-                "bed.n_particles",
-                n_particles,
-                format!("<= {}", u32::MAX / 2),
-            ));
+            return Err(ParamError::new("bed.n_particles", n_particles, format!("<= {}", u32::MAX / 2)));
         }
 
         let t = &self.time;
@@ -589,12 +545,7 @@ impl ParticleParams {
             dt,
             substeps: t.substeps,
             min_steps_per_contact: min_steps,
-            domain: Domain {
-                lx,
-                ly,
-                z0: 0.0,
-                z1: lz,
-            },
+            domain: Domain { lx, ly, z0: 0.0, z1: lz },
             seed: b.seed,
             n_particles,
             polydispersity,
@@ -610,11 +561,7 @@ impl Config {
         let th = theta_cr(ga);
         let d_min = self.d_p * (1.0 - self.polydispersity);
         let m_min = self.beta * volume(d_min);
-        let t_c = contact_time(0.5 * m_min, self.k_c, self.e_n).min(contact_time(
-            m_min,
-            self.k_c,
-            self.e_n_wall,
-        ));
+        let t_c = contact_time(0.5 * m_min, self.k_c, self.e_n).min(contact_time(m_min, self.k_c, self.e_n_wall));
         let c_m = if self.model.added_mass { 0.5 } else { 0.0 };
         Derived {
             ga,
@@ -645,11 +592,7 @@ mod tests {
         let d = c.derived();
         // Table 2 prints Ga and θ_cr to three significant figures.
         assert!((d.ga - 14.9).abs() < 0.05, "Ga = {}", d.ga);
-        assert!(
-            (d.theta_cr - 0.0227).abs() < 5e-5,
-            "theta_cr = {}",
-            d.theta_cr
-        );
+        assert!((d.theta_cr - 0.0227).abs() < 5e-5, "theta_cr = {}", d.theta_cr);
         assert!(d.t_c / d.dt >= 10.0 - 1e-12);
     }
 
@@ -657,10 +600,7 @@ mod tests {
     fn bad_inputs_name_key_value_and_range() {
         let mut p = ParticleParams::default();
         p.collision.e_n = 1.5;
-        assert_eq!(
-            p.validate().unwrap_err().to_string(),
-            "invalid `collision.e_n` = 1.5: allowed (0, 1]"
-        );
+        assert_eq!(p.validate().unwrap_err().to_string(), "invalid `collision.e_n` = 1.5: allowed (0, 1]");
         let mut p = ParticleParams::default();
         p.physics.d_p = -1.0;
         assert_eq!(p.validate().unwrap_err().key, "physics.d_p");
@@ -675,10 +615,7 @@ mod tests {
         let mut p = ParticleParams::default();
         p.model.preset = "EL9".into();
         let e = p.validate().unwrap_err();
-        assert_eq!(
-            (e.key.as_str(), e.value.as_str()),
-            ("model.preset", "\"EL9\"")
-        );
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("model.preset", "\"EL9\""));
         let mut p = ParticleParams::default();
         p.model.drag = Some("magic".into());
         assert_eq!(p.validate().unwrap_err().key, "model.drag");
@@ -686,8 +623,7 @@ mod tests {
 
     #[test]
     fn toml_rejects_unknown_keys_and_fills_defaults() {
-        let p: ParticleParams =
-            toml::from_str("[collision]\ne_n = 0.5\n[model]\npreset = \"EL3b\"").unwrap();
+        let p: ParticleParams = toml::from_str("[collision]\ne_n = 0.5\n[model]\npreset = \"EL3b\"").unwrap();
         let c = p.validate().unwrap();
         assert_eq!(c.e_n, 0.5);
         assert!(!c.model.rotation && c.model.tangential && c.model.lift);

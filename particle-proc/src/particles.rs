@@ -66,15 +66,9 @@ impl Particles {
             return Err(bad("not a bedload particle file (magic)"));
         }
         let n = u64::from_le_bytes(b[8..16].try_into().unwrap()) as usize;
-        let need = n
-            .checked_mul(11 * 8 + 1)
-            .and_then(|v| v.checked_add(16))
-            .ok_or_else(|| bad("count overflows"))?;
+        let need = n.checked_mul(11 * 8 + 1).and_then(|v| v.checked_add(16)).ok_or_else(|| bad("count overflows"))?;
         if b.len() < need {
-            return Err(bad(&format!(
-                "{} bytes for {n} particles, need {need}",
-                b.len()
-            )));
+            return Err(bad(&format!("{} bytes for {n} particles, need {need}", b.len())));
         }
         let mut at = 16;
         let mut f = || {
@@ -94,12 +88,10 @@ impl Particles {
     }
 
     pub fn save(&self, path: &std::path::Path) -> Result<(), DemError> {
-        std::fs::write(path, self.to_bytes())
-            .map_err(|e| DemError::Data(format!("{}: {e}", path.display())))
+        std::fs::write(path, self.to_bytes()).map_err(|e| DemError::Data(format!("{}: {e}", path.display())))
     }
     pub fn load(path: &std::path::Path) -> Result<Self, DemError> {
-        let b =
-            std::fs::read(path).map_err(|e| DemError::Data(format!("{}: {e}", path.display())))?;
+        let b = std::fs::read(path).map_err(|e| DemError::Data(format!("{}: {e}", path.display())))?;
         Ok(Self::from_bytes(&b)?.0)
     }
 }

@@ -39,23 +39,12 @@ pub struct ParticleRole {
 
 impl std::fmt::Debug for ParticleRole {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ParticleRole")
-            .field("dem", &self.dem)
-            .field("grid", &self.grid.is_some())
-            .finish()
+        f.debug_struct("ParticleRole").field("dem", &self.dem).field("grid", &self.grid.is_some()).finish()
     }
 }
 
-const DIAGNOSTICS: [&str; 8] = [
-    "contacts",
-    "max_overlap",
-    "kinetic_energy",
-    "torque_held",
-    "neighbor_builds",
-    "substeps",
-    "mobile",
-    "time",
-];
+const DIAGNOSTICS: [&str; 8] =
+    ["contacts", "max_overlap", "kinetic_energy", "torque_held", "neighbor_builds", "substeps", "mobile", "time"];
 
 fn serr(quantity: &str, value: f64, message: impl Into<String>) -> SolverError {
     SolverError::new(0, quantity, u64::MAX, value, message)
@@ -103,17 +92,9 @@ impl ParticleRole {
     }
 
     fn stencils(&self) -> Vec<Stencil> {
-        let (g, dep) = (
-            self.grid.as_ref().unwrap(),
-            self.depositor.as_ref().unwrap(),
-        );
+        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let x = &self.dem.p.x;
-        self.dem.install(|| {
-            x.par_iter()
-                .with_min_len(64)
-                .map(|p| dep.stencil(g, *p))
-                .collect()
-        })
+        self.dem.install(|| x.par_iter().with_min_len(64).map(|p| dep.stencil(g, *p)).collect())
     }
 
     fn update_phi(&mut self) {
@@ -122,10 +103,7 @@ impl ParticleRole {
         }
         let st = self.stencils();
         let vals: Vec<f64> = self.dem.p.d.iter().map(|d| volume(*d)).collect();
-        let (g, dep) = (
-            self.grid.as_ref().unwrap(),
-            self.depositor.as_ref().unwrap(),
-        );
+        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let mut phi = vec![0.0; g.n_nodes()];
         self.dem.install(|| dep.deposit(g, &st, &vals, 1, &mut phi));
         self.phi = phi;
@@ -138,20 +116,12 @@ impl ParticleRole {
         self.update_phi();
         let st = self.stencils();
         let p = &self.dem.p;
-        let vals: Vec<f64> = (0..p.len())
-            .flat_map(|i| p.v[i].map(|c| c * volume(p.d[i])))
-            .collect();
-        let (g, dep) = (
-            self.grid.as_ref().unwrap(),
-            self.depositor.as_ref().unwrap(),
-        );
+        let vals: Vec<f64> = (0..p.len()).flat_map(|i| p.v[i].map(|c| c * volume(p.d[i]))).collect();
+        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let q = dep.deposit_xy(g, &st, &vals, 3);
         let plane = g.nx() * g.ny();
         let zb = BedSurface::from_phi(g, &self.phi, BedSurface::LEVEL).zb;
-        Some(BedStats {
-            zb,
-            q: [0, 1, 2].map(|c| q[c * plane..(c + 1) * plane].to_vec()),
-        })
+        Some(BedStats { zb, q: [0, 1, 2].map(|c| q[c * plane..(c + 1) * plane].to_vec()) })
     }
 
     fn substeps(&self, dt: f64) -> Result<(usize, f64), SolverError> {
@@ -167,10 +137,7 @@ impl ParticleRole {
             return Err(serr(
                 "dt",
                 h,
-                format!(
-                    "DEM step dt/{n} outside (0, t_c/{} = {limit:.6e}]",
-                    cfg.min_steps_per_contact
-                ),
+                format!("DEM step dt/{n} outside (0, t_c/{} = {limit:.6e}]", cfg.min_steps_per_contact),
             ));
         }
         Ok((n, h))
@@ -183,21 +150,7 @@ impl CoupledSolver for ParticleRole {
     }
 
     fn inputs(&self) -> FieldMask {
-        let m = &self.dem.cfg.model;
-        if !m.hydrodynamic() || m.coupling == Coupling::Dry {
-            return FieldMask::EMPTY;
-        }
-        let mut f = FieldMask::of(&[Field::Velocity]);
-        if m.undisturbed {
-            f = f.with(Field::PressureGradient);
-        }
-        if m.needs_vorticity() {
-            f = f.with(Field::Vorticity);
-        }
-        if m.added_mass {
-            f = f.with(Field::MaterialAcceleration);
-        }
-        f
+        self.dem.cfg.model.fluid_fields()
     }
 
     fn outputs(&self) -> FieldMask {
@@ -219,11 +172,7 @@ impl CoupledSolver for ParticleRole {
         let dom = self.dem.cfg.domain;
         let (lz0, lz1) = (grid.z[0], grid.z[grid.nz() - 1]);
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
-        if !(close(grid.lx, dom.lx)
-            && close(grid.ly, dom.ly)
-            && close(lz0, dom.z0)
-            && close(lz1, dom.z1))
-        {
+        if !(close(grid.lx, dom.lx) && close(grid.ly, dom.ly) && close(lz0, dom.z0) && close(lz1, dom.z1)) {
             return Err(serr(
                 "grid",
                 grid.lx,
@@ -240,13 +189,7 @@ impl CoupledSolver for ParticleRole {
         Ok(())
     }
 
-    fn advance(
-        &mut self,
-        step: u64,
-        _t: f64,
-        dt: f64,
-        input: FieldsRef<'_>,
-    ) -> Result<Diagnostics, SolverError> {
+    fn advance(&mut self, step: u64, _t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
         let need = self.inputs();
         let with_step = |mut e: SolverError| {
             e.step = step;
@@ -254,20 +197,13 @@ impl CoupledSolver for ParticleRole {
         };
         if !need.is_empty() {
             if self.grid.is_none() {
-                return Err(with_step(serr(
-                    "grid",
-                    0.0,
-                    "no coupling grid set before the first advance",
-                )));
+                return Err(with_step(serr("grid", 0.0, "no coupling grid set before the first advance")));
             }
             if let Some(f) = need.fields().find(|f| !input.mask.contains(*f)) {
                 return Err(with_step(serr(
                     f.name(),
                     0.0,
-                    format!(
-                        "input {:?} lacks a field the model needs ({:?})",
-                        input.mask, need
-                    ),
+                    format!("input {:?} lacks a field the model needs ({:?})", input.mask, need),
                 )));
             }
             let n = self.grid.as_ref().unwrap().n_nodes();
@@ -280,24 +216,14 @@ impl CoupledSolver for ParticleRole {
             }
             if let Some((f, c, node)) = input.first_non_finite() {
                 let v = input.component(f, c).unwrap()[node];
-                return Err(SolverError::new(
-                    step,
-                    f.name(),
-                    node as u64,
-                    v,
-                    "non-finite fluid field",
-                ));
+                return Err(SolverError::new(step, f.name(), node as u64, v, "non-finite fluid field"));
             }
         }
         let (nsub, h) = self.substeps(dt).map_err(with_step)?;
         let m = self.dem.cfg.model;
         if !need.is_empty() && (m.needs_bed() || m.needs_phi()) {
             self.update_phi();
-            self.bed = Some(BedSurface::from_phi(
-                self.grid.as_ref().unwrap(),
-                &self.phi,
-                BedSurface::LEVEL,
-            ));
+            self.bed = Some(BedSurface::from_phi(self.grid.as_ref().unwrap(), &self.phi, BedSurface::LEVEL));
         }
         let fluid = if need.is_empty() {
             FluidSource::None
@@ -347,22 +273,14 @@ impl CoupledSolver for ParticleRole {
             return Err(serr(
                 "payload",
                 out.n_nodes as f64,
-                format!(
-                    "publish needs {mask:?} on {n} nodes, got {:?} on {}",
-                    out.mask, out.n_nodes
-                ),
+                format!("publish needs {mask:?} on {n} nodes, got {:?} on {}", out.mask, out.n_nodes),
             ));
         }
         self.update_phi();
-        out.field_mut(Field::VolumeFraction)
-            .unwrap()
-            .copy_from_slice(&self.phi);
+        out.field_mut(Field::VolumeFraction).unwrap().copy_from_slice(&self.phi);
         let st = self.stencils();
         let vals: Vec<f64> = self.feedback.iter().flat_map(|f| f.map(|c| -c)).collect();
-        let (g, dep) = (
-            self.grid.as_ref().unwrap(),
-            self.depositor.as_ref().unwrap(),
-        );
+        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let f = out.field_mut(Field::FeedbackForce).unwrap();
         self.dem.install(|| dep.deposit(g, &st, &vals, 3, f));
         Ok(())
@@ -379,10 +297,7 @@ impl CoupledSolver for ParticleRole {
     }
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
-        let rest = self
-            .dem
-            .restore_bytes(bytes)
-            .map_err(|e| serr("checkpoint", bytes.len() as f64, e.to_string()))?;
+        let rest = self.dem.restore_bytes(bytes).map_err(|e| serr("checkpoint", bytes.len() as f64, e.to_string()))?;
         let n = self.dem.p.len();
         if rest.len() != n * 24 {
             return Err(serr(
@@ -392,9 +307,7 @@ impl CoupledSolver for ParticleRole {
             ));
         }
         let f = |k: usize| f64::from_le_bytes(rest[8 * k..8 * k + 8].try_into().unwrap());
-        self.feedback = (0..n)
-            .map(|i| [f(3 * i), f(3 * i + 1), f(3 * i + 2)])
-            .collect();
+        self.feedback = (0..n).map(|i| [f(3 * i), f(3 * i + 1), f(3 * i + 2)]).collect();
         self.phi_valid = false;
         Ok(())
     }

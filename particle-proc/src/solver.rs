@@ -62,6 +62,8 @@ struct Dyn {
     ffb: V3,
     /// Feedback impulse accumulated since the last [`Dem::take_feedback`].
     fb_impulse: V3,
+    /// Touching contacts at the end of the last step.
+    n_contacts: u32,
 }
 
 /// Counters of the last step.
@@ -72,6 +74,17 @@ pub struct StepStats {
     pub max_overlap: f64,
     pub torque_held: u64,
     pub neighbor_builds: u64,
+}
+
+/// Accumulated wall time per phase of [`Dem::step`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timings {
+    pub neighbors: std::time::Duration,
+    /// Both contact passes (impulses, then instantaneous normal forces).
+    pub contacts: std::time::Duration,
+    pub hydro: std::time::Duration,
+    /// Drift, velocity update and checks.
+    pub integrate: std::time::Duration,
 }
 
 pub struct Dem {
@@ -94,17 +107,15 @@ pub struct Dem {
     pub time: f64,
     pub steps: u64,
     pub stats: StepStats,
+    /// Wall time spent per phase since construction (cost split for the benchmark).
+    pub timings: Timings,
     /// Time-accumulated torque-held count (Re_r ≥ 100).
     pub torque_held_total: u64,
 }
 
 impl std::fmt::Debug for Dem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Dem")
-            .field("n", &self.p.len())
-            .field("time", &self.time)
-            .field("steps", &self.steps)
-            .finish()
+        f.debug_struct("Dem").field("n", &self.p.len()).field("time", &self.time).field("steps", &self.steps).finish()
     }
 }
 
@@ -118,13 +129,9 @@ impl Dem {
         for i in 0..n {
             let (x, d) = (particles.x[i], particles.d[i]);
             if !(d.is_finite() && d > 0.0) {
-                return Err(StepError {
-                    index: i,
-                    quantity: "d",
-                    value: d,
-                    message: "diameter must be > 0".into(),
-                }
-                .into());
+                return Err(
+                    StepError { index: i, quantity: "d", value: d, message: "diameter must be > 0".into() }.into()
+                );
             }
             if !(particles.beta[i].is_finite() && particles.beta[i] > 0.0) {
                 let value = particles.beta[i];
@@ -161,29 +168,14 @@ impl Dem {
             rolling_on: m.rolling && m.rotation,
             rotation: m.rotation,
         };
-        let hydro = Hydro {
-            model: m,
-            re_tau: cfg.re_tau,
-            g: cfg.g,
-        };
+        let hydro = Hydro { model: m, re_tau: cfg.re_tau, g: cfg.g };
         let c_m = if m.added_mass { C_M } else { 0.0 };
-        let mass_phys: Vec<f64> = (0..n)
-            .map(|i| particles.beta[i] * volume(particles.d[i]))
-            .collect();
-        let mass = (0..n)
-            .map(|i| (particles.beta[i] + c_m) * volume(particles.d[i]))
-            .collect();
-        let inertia = (0..n)
-            .map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5))
-            .collect();
+        let mass_phys: Vec<f64> = (0..n).map(|i| particles.beta[i] * volume(particles.d[i])).collect();
+        let mass = (0..n).map(|i| (particles.beta[i] + c_m) * volume(particles.d[i])).collect();
+        let inertia =
+            (0..n).map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5)).collect();
         let body = (0..n)
-            .map(|i| {
-                if m.body {
-                    [0.0, 0.0, -cfg.body_force(particles.d[i], particles.beta[i])]
-                } else {
-                    [0.0; 3]
-                }
-            })
+            .map(|i| if m.body { [0.0, 0.0, -cfg.body_force(particles.d[i], particles.beta[i])] } else { [0.0; 3] })
             .collect();
         let skin = cfg.skin * cfg.d_p;
         Ok(Self {
@@ -203,6 +195,7 @@ impl Dem {
             time: 0.0,
             steps: 0,
             stats: StepStats::default(),
+            timings: Timings::default(),
             torque_held_total: 0,
             p: particles,
             cfg,
@@ -223,17 +216,13 @@ impl Dem {
         let m = &self.cfg.model;
         match fluid {
             FluidSource::None => Sample::default(),
-            FluidSource::Quiescent => Sample {
-                delta: x[2] - 0.5 * self.p.d[i] - self.cfg.domain.z0,
-                ..Default::default()
-            },
+            FluidSource::Quiescent => {
+                Sample { delta: x[2] - 0.5 * self.p.d[i] - self.cfg.domain.z0, ..Default::default() }
+            }
             FluidSource::Grid(gf) => {
                 let g = gf.grid;
                 let c = locate(g, x);
-                let mut s = Sample {
-                    u: interpolate_vec(g, &c, &gf.fields, Field::Velocity),
-                    ..Default::default()
-                };
+                let mut s = Sample { u: interpolate_vec(g, &c, &gf.fields, Field::Velocity), ..Default::default() };
                 if m.undisturbed {
                     s.grad_p = interpolate_vec(g, &c, &gf.fields, Field::PressureGradient);
                 }
@@ -271,26 +260,16 @@ impl Dem {
         }
         let p = &self.p;
         let dom = &self.cfg.domain;
-        let half = 0.5 * dt;
         let body = |k: usize, r: f64| -> Body {
-            let (v, w) = (p.v[k], p.omega[k]);
+            let (m, inertia) = (self.mass_phys[k], self.inertia[k]);
+            let m_t = if self.cfg.model.rotation { m / (1.0 + m * r * r / inertia) } else { m };
             Body {
                 r,
-                m: self.mass_phys[k],
-                inertia: self.inertia[k],
-                v_mid: if p.fixed[k] {
-                    [0.0; 3]
-                } else {
-                    axpy(v, half, self.dynm[k].acc)
-                },
-                v_end: self.v_pred[k],
-                w_mid: if p.fixed[k] {
-                    [0.0; 3]
-                } else {
-                    axpy(w, half, self.dynm[k].alpha)
-                },
-                w_end: self.w_pred[k],
-                w_start: w,
+                m,
+                inertia,
+                v_start: p.v[k],
+                w_start: p.omega[k],
+                slip_mobility: if p.fixed[k] { 0.0 } else { self.dynm[k].n_contacts.max(1) as f64 / m_t },
             }
         };
         let ri = 0.5 * p.d[i];
@@ -298,17 +277,19 @@ impl Dem {
         for &j in self.nl.neighbors(i) {
             let j = j as usize;
             let rj = 0.5 * p.d[j];
+            let (r0, r1) =
+                (min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly), min_image(p.x[i], p.x[j], dom.lx, dom.ly));
+            let reach2 = (ri + rj) * (ri + rj);
+            if dot(r0, r0) >= reach2 && dot(r1, r1) >= reach2 {
+                continue; // apart over the whole step
+            }
             let bj = body(j, rj);
             let pair = Pair {
-                r0: min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly),
-                r1: min_image(p.x[i], p.x[j], dom.lx, dom.ly),
+                r0,
+                r1,
                 reach: ri + rj,
                 m_eff: bi.m * bj.m / (bi.m + bj.m),
-                i_red: if p.fixed[j] {
-                    bi.inertia
-                } else {
-                    bi.inertia * bj.inertia / (bi.inertia + bj.inertia)
-                },
+                i_red: if p.fixed[j] { bi.inertia } else { bi.inertia * bj.inertia / (bi.inertia + bj.inertia) },
                 r_roll: p.d[i] * p.d[j] / (2.0 * (p.d[i] + p.d[j])),
                 zeta: self.law.zeta,
             };
@@ -319,30 +300,58 @@ impl Dem {
             r: 0.0,
             m: f64::INFINITY,
             inertia: f64::INFINITY,
-            v_mid: [0.0; 3],
-            v_end: [0.0; 3],
-            w_mid: [0.0; 3],
-            w_end: [0.0; 3],
+            v_start: [0.0; 3],
             w_start: [0.0; 3],
+            slip_mobility: 0.0,
         };
         let (z_old, z_new) = (self.x_old[i][2], p.x[i][2]);
         for (r0, r1) in [
             ([0.0, 0.0, dom.z0 - z_old], [0.0, 0.0, dom.z0 - z_new]),
             ([0.0, 0.0, dom.z1 - z_old], [0.0, 0.0, dom.z1 - z_new]),
         ] {
-            let pair = Pair {
-                r0,
-                r1,
-                reach: ri,
-                m_eff: bi.m,
-                i_red: bi.inertia,
-                r_roll: ri,
-                zeta: self.law.zeta_wall,
-            };
+            let pair = Pair { r0, r1, reach: ri, m_eff: bi.m, i_red: bi.inertia, r_roll: ri, zeta: self.law.zeta_wall };
             let ov = self.law.add(&pair, &bi, &wall, dt, &mut acc);
             acc.max_overlap = acc.max_overlap.max(ov / p.d[i]);
         }
         acc
+    }
+
+    /// Instantaneous normal contact force on `i` at the current positions and velocities.
+    fn normal_force_of(&self, i: usize) -> V3 {
+        let p = &self.p;
+        if p.fixed[i] {
+            return [0.0; 3];
+        }
+        let dom = &self.cfg.domain;
+        let mut f = [0.0; 3];
+        for &j in self.nl.neighbors(i) {
+            let j = j as usize;
+            let r = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
+            let reach = 0.5 * (p.d[i] + p.d[j]);
+            if dot(r, r) >= reach * reach {
+                continue;
+            }
+            let (mi, mj) = (self.mass_phys[i], self.mass_phys[j]);
+            f = add(f, self.law.normal_force(r, reach, mi * mj / (mi + mj), self.law.zeta, sub(p.v[i], p.v[j])));
+        }
+        let ri = 0.5 * p.d[i];
+        for r in [[0.0, 0.0, dom.z0 - p.x[i][2]], [0.0, 0.0, dom.z1 - p.x[i][2]]] {
+            f = add(f, self.law.normal_force(r, ri, self.mass_phys[i], self.law.zeta_wall, p.v[i]));
+        }
+        f
+    }
+
+    /// Adds the instantaneous normal contact forces (after the velocity update) to the stored
+    /// contact forces and recomputes a, α.
+    fn finish_forces(&mut self, cs: &mut [ContactSum], hs: &[HydroForce]) {
+        let n = self.p.len();
+        let this = &*self;
+        let fnorm: Vec<V3> =
+            this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.normal_force_of(i)).collect());
+        for i in 0..n {
+            cs[i].force = add(cs[i].force, fnorm[i]);
+            self.set_forces(i, &cs[i], &hs[i]);
+        }
     }
 
     fn rebuild_if_needed(&mut self) {
@@ -364,21 +373,14 @@ impl Dem {
         self.w_pred.clone_from(&self.p.omega);
         let n = self.p.len();
         let this = &*self;
-        let (cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
+        let (mut cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
             (0..n)
                 .into_par_iter()
                 .with_min_len(CHUNK)
-                .map(|i| {
-                    (
-                        this.contacts_of(i, 0.0),
-                        this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i]),
-                    )
-                })
+                .map(|i| (this.contacts_of(i, 0.0), this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i])))
                 .unzip()
         });
-        for i in 0..n {
-            self.set_forces(i, &cs[i], &hs[i]);
-        }
+        self.finish_forces(&mut cs, &hs);
         self.primed = true;
     }
 
@@ -397,11 +399,7 @@ impl Dem {
                 .collect()
         });
         for (i, h) in hs.iter().enumerate() {
-            let cs = ContactSum {
-                force: self.dynm[i].fc,
-                torque: self.dynm[i].tc,
-                ..Default::default()
-            };
+            let cs = ContactSum { force: self.dynm[i].fc, torque: self.dynm[i].tc, ..Default::default() };
             self.set_forces(i, &cs, h);
         }
     }
@@ -413,16 +411,14 @@ impl Dem {
         d.fh = h.force;
         d.th = h.torque;
         d.ffb = h.feedback;
+        d.n_contacts = c.n_contacts;
         if self.p.fixed[i] {
             d.acc = [0.0; 3];
             d.alpha = [0.0; 3];
         } else {
             d.acc = scale(add(add(c.force, h.force), self.body[i]), 1.0 / self.mass[i]);
-            d.alpha = if self.cfg.model.rotation {
-                scale(add(c.torque, h.torque), 1.0 / self.inertia[i])
-            } else {
-                [0.0; 3]
-            };
+            d.alpha =
+                if self.cfg.model.rotation { scale(add(c.torque, h.torque), 1.0 / self.inertia[i]) } else { [0.0; 3] };
         }
     }
 
@@ -431,6 +427,7 @@ impl Dem {
         if !self.primed {
             self.prime(fluid);
         }
+        let t_start = std::time::Instant::now();
         let n = self.p.len();
         let dom = self.cfg.domain;
         let rotation = self.cfg.model.rotation;
@@ -441,124 +438,104 @@ impl Dem {
             let (x, v, w) = (&mut self.p.x, &self.p.v, &self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
             self.pool.install(|| {
-                (x, xo, vp, wp)
-                    .into_par_iter()
-                    .enumerate()
-                    .with_min_len(CHUNK)
-                    .for_each(|(i, (x, xo, vp, wp))| {
-                        *xo = *x;
-                        if fixed[i] {
-                            *vp = [0.0; 3];
-                            *wp = [0.0; 3];
-                            return;
-                        }
-                        let a = dynm[i].acc;
-                        let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
-                        xn[0] = xn[0].rem_euclid(dom.lx);
-                        xn[1] = xn[1].rem_euclid(dom.ly);
-                        // rem_euclid can round up to l itself
-                        if xn[0] >= dom.lx {
-                            xn[0] = 0.0;
-                        }
-                        if xn[1] >= dom.ly {
-                            xn[1] = 0.0;
-                        }
-                        *x = xn;
-                        *vp = axpy(v[i], dt, a);
-                        *wp = if rotation {
-                            axpy(w[i], dt, dynm[i].alpha)
-                        } else {
-                            [0.0; 3]
-                        };
-                    });
+                (x, xo, vp, wp).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (x, xo, vp, wp))| {
+                    *xo = *x;
+                    if fixed[i] {
+                        *vp = [0.0; 3];
+                        *wp = [0.0; 3];
+                        return;
+                    }
+                    let a = dynm[i].acc;
+                    let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
+                    xn[0] = xn[0].rem_euclid(dom.lx);
+                    xn[1] = xn[1].rem_euclid(dom.ly);
+                    // rem_euclid can round up to l itself
+                    if xn[0] >= dom.lx {
+                        xn[0] = 0.0;
+                    }
+                    if xn[1] >= dom.ly {
+                        xn[1] = 0.0;
+                    }
+                    *x = xn;
+                    *vp = axpy(v[i], dt, a);
+                    *wp = if rotation { axpy(w[i], dt, dynm[i].alpha) } else { [0.0; 3] };
+                });
             });
         }
         if let Some(i) = self.pool.install(|| {
-            self.p.x.par_iter().position_first(|x| {
-                !(x.iter().all(|c| c.is_finite()) && x[2] > dom.z0 && x[2] < dom.z1)
-            })
+            self.p.x.par_iter().position_first(|x| !(x.iter().all(|c| c.is_finite()) && x[2] > dom.z0 && x[2] < dom.z1))
         }) {
             let x = self.p.x[i];
-            let (quantity, value) = if x.iter().all(|c| c.is_finite()) {
-                ("z", x[2])
-            } else {
-                ("x", x[0] + x[1] + x[2])
-            };
+            let (quantity, value) =
+                if x.iter().all(|c| c.is_finite()) { ("z", x[2]) } else { ("x", x[0] + x[1] + x[2]) };
             return Err(StepError {
                 index: i,
                 quantity,
                 value,
-                message: format!(
-                    "particle left the domain ({}, {}) or is not finite",
-                    dom.z0, dom.z1
-                ),
+                message: format!("particle left the domain ({}, {}) or is not finite", dom.z0, dom.z1),
             });
         }
+        let t0 = std::time::Instant::now();
         // 2. neighbours
         self.rebuild_if_needed();
+        let t1 = std::time::Instant::now();
         // 3. contacts and hydrodynamics
         let this = &*self;
-        let (cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
-            (0..n)
-                .into_par_iter()
-                .with_min_len(CHUNK)
-                .map(|i| {
-                    (
-                        this.contacts_of(i, dt),
-                        this.hydro_at(fluid, i, this.p.x[i], this.v_pred[i], this.w_pred[i]),
-                    )
-                })
-                .unzip()
-        });
+        let mut cs: Vec<ContactSum> =
+            this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.contacts_of(i, dt)).collect());
+        let t2 = std::time::Instant::now();
+        let hs: Vec<HydroForce> = if this.cfg.model.hydrodynamic() {
+            this.pool.install(|| {
+                (0..n)
+                    .into_par_iter()
+                    .with_min_len(CHUNK)
+                    .map(|i| this.hydro_at(fluid, i, this.p.x[i], this.v_pred[i], this.w_pred[i]))
+                    .collect()
+            })
+        } else {
+            vec![HydroForce::default(); n]
+        };
+        let t3 = std::time::Instant::now();
+        self.timings.neighbors += t1 - t0;
+        self.timings.contacts += t2 - t1;
+        self.timings.hydro += t3 - t2;
         // 4. velocity update
         let c_m_v = self.cfg.model.added_mass;
         {
-            let (mass, inertia, body, fixed, d) = (
-                &self.mass,
-                &self.inertia,
-                &self.body,
-                &self.p.fixed,
-                &self.p.d,
-            );
+            let (mass, inertia, body, fixed, d) = (&self.mass, &self.inertia, &self.body, &self.p.fixed, &self.p.d);
             let (v, w, dynm) = (&mut self.p.v, &mut self.p.omega, &mut self.dynm);
             self.pool.install(|| {
-                (v, w, dynm)
-                    .into_par_iter()
-                    .enumerate()
-                    .with_min_len(CHUNK)
-                    .for_each(|(i, (v, w, dy))| {
-                        if fixed[i] {
-                            return;
-                        }
-                        let (c, h) = (&cs[i], &hs[i]);
-                        let imp = add(
-                            add(c.impulse, scale(add(dy.fh, h.force), 0.5 * dt)),
-                            scale(body[i], dt),
-                        );
-                        let vn = axpy(*v, 1.0 / mass[i], imp);
-                        let mut fbi = scale(add(dy.ffb, h.feedback), 0.5 * dt);
-                        if c_m_v {
-                            fbi = axpy(fbi, -C_M * volume(d[i]), sub(vn, *v)); // −C_m V_p dv/dt (eq. 21)
-                        }
-                        dy.fb_impulse = add(dy.fb_impulse, fbi);
-                        *v = vn;
-                        if rotation {
-                            let ang = add(c.ang_impulse, scale(add(dy.th, h.torque), 0.5 * dt));
-                            *w = axpy(*w, 1.0 / inertia[i], ang);
-                        }
-                    });
+                (v, w, dynm).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (v, w, dy))| {
+                    if fixed[i] {
+                        return;
+                    }
+                    let (c, h) = (&cs[i], &hs[i]);
+                    let imp = add(add(c.impulse, scale(add(dy.fh, h.force), 0.5 * dt)), scale(body[i], dt));
+                    let vn = axpy(*v, 1.0 / mass[i], imp);
+                    let mut fbi = scale(add(dy.ffb, h.feedback), 0.5 * dt);
+                    if c_m_v {
+                        fbi = axpy(fbi, -C_M * volume(d[i]), sub(vn, *v)); // −C_m V_p dv/dt (eq. 21)
+                    }
+                    dy.fb_impulse = add(dy.fb_impulse, fbi);
+                    *v = vn;
+                    if rotation {
+                        let ang = add(c.ang_impulse, scale(add(dy.th, h.torque), 0.5 * dt));
+                        *w = axpy(*w, 1.0 / inertia[i], ang);
+                    }
+                });
             });
         }
-        let mut stats = StepStats {
-            neighbor_builds: self.nl.builds,
-            ..Default::default()
-        };
+        let t4 = std::time::Instant::now();
+        let mut stats = StepStats { neighbor_builds: self.nl.builds, ..Default::default() };
+        self.finish_forces(&mut cs, &hs);
         for i in 0..n {
-            self.set_forces(i, &cs[i], &hs[i]);
             stats.contacts += cs[i].n_contacts as u64;
             stats.max_overlap = stats.max_overlap.max(cs[i].max_overlap);
             stats.torque_held += hs[i].torque_held as u64;
         }
+        let finish = t4.elapsed();
+        self.timings.contacts += finish;
+        self.timings.integrate += t_start.elapsed() - (t3 - t0) - finish;
         self.torque_held_total += stats.torque_held;
         self.stats = stats;
         self.time += dt;
@@ -568,18 +545,10 @@ impl Dem {
                 index: i,
                 quantity: "overlap",
                 value: cs[i].max_overlap,
-                message: format!(
-                    "overlap / d_p above collision.max_overlap = {}",
-                    self.cfg.max_overlap
-                ),
+                message: format!("overlap / d_p above collision.max_overlap = {}", self.cfg.max_overlap),
             });
         }
-        if let Some(i) = (0..n).find(|&i| {
-            !(self.p.v[i]
-                .iter()
-                .chain(&self.p.omega[i])
-                .all(|c| c.is_finite()))
-        }) {
+        if let Some(i) = (0..n).find(|&i| !(self.p.v[i].iter().chain(&self.p.omega[i]).all(|c| c.is_finite()))) {
             return Err(StepError {
                 index: i,
                 quantity: "v",
@@ -593,10 +562,7 @@ impl Dem {
     /// The feedback impulse per particle since the last call, divided by `dt`: the mean
     /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
     pub fn take_feedback(&mut self, dt: f64) -> Vec<V3> {
-        self.dynm
-            .iter_mut()
-            .map(|d| scale(std::mem::take(&mut d.fb_impulse), 1.0 / dt))
-            .collect()
+        self.dynm.iter_mut().map(|d| scale(std::mem::take(&mut d.fb_impulse), 1.0 / dt)).collect()
     }
 
     /// Kinetic energy, translational + rotational, of the mobile particles (physical mass).
@@ -611,7 +577,8 @@ impl Dem {
     }
 
     /// Elastic energy stored in the contacts at the current positions (½ k δ² per contact).
-    pub fn contact_energy(&self) -> f64 {
+    pub fn contact_energy(&mut self) -> f64 {
+        self.rebuild_if_needed();
         let (p, dom) = (&self.p, &self.cfg.domain);
         let mut e = 0.0;
         for i in 0..p.len() {
@@ -646,6 +613,7 @@ impl Dem {
                     b.extend_from_slice(&c.to_le_bytes());
                 }
             }
+            b.extend_from_slice(&(d.n_contacts as f64).to_le_bytes());
         }
         b
     }
@@ -653,17 +621,12 @@ impl Dem {
     /// Inverse of [`state_bytes`](Self::state_bytes); returns the bytes after the state.
     pub fn restore_bytes<'b>(&mut self, b: &'b [u8]) -> Result<&'b [u8], DemError> {
         let (p, rest) = Particles::from_bytes(b)?;
-        if p.len() != self.p.len()
-            || p.d != self.p.d
-            || p.beta != self.p.beta
-            || p.fixed != self.p.fixed
-        {
+        if p.len() != self.p.len() || p.d != self.p.d || p.beta != self.p.beta || p.fixed != self.p.fixed {
             return Err(DemError::Data(
-                "checkpoint holds other particles (count, diameters, densities or fixed flags)"
-                    .into(),
+                "checkpoint holds other particles (count, diameters, densities or fixed flags)".into(),
             ));
         }
-        let need = 8 * 3 + 1 + p.len() * 8 * 24;
+        let need = 8 * 3 + 1 + p.len() * 8 * 25;
         if rest.len() < need {
             return Err(DemError::Data(format!(
                 "checkpoint truncated: {} bytes after particles, need {need}",
@@ -687,17 +650,12 @@ impl Dem {
             v
         };
         for d in self.dynm.iter_mut() {
-            let mut v3 = || [f(), f(), f()];
-            *d = Dyn {
-                acc: v3(),
-                alpha: v3(),
-                fc: v3(),
-                tc: v3(),
-                fh: v3(),
-                th: v3(),
-                ffb: v3(),
-                fb_impulse: v3(),
-            };
+            let mut v = [[0.0; 3]; 8];
+            for c in v.iter_mut().flatten() {
+                *c = f();
+            }
+            let [acc, alpha, fc, tc, fh, th, ffb, fb_impulse] = v;
+            *d = Dyn { acc, alpha, fc, tc, fh, th, ffb, fb_impulse, n_contacts: f() as u32 };
         }
         self.p = p;
         self.primed = primed;

@@ -1,7 +1,18 @@
 //! The verification suite behind `particle-proc verify`: each case measures a quantity and
-//! compares it with a reference (exact solution, reference data file or formula).
+//! compares it with a reference (exact solution, reference data file, rigid-body theory or
+//! a conservation law). The integration tests run the quick cases; VERIFICATION.md holds the
+//! latest full output.
 
-/// One verification row.
+pub mod bed;
+pub mod coupling;
+pub mod energy;
+pub mod impact;
+pub mod settling;
+pub mod threads;
+
+use crate::params::ParticleParams;
+
+/// One verification row: passes when |measured − reference| ≤ tolerance.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Row {
     pub case: String,
@@ -10,4 +21,80 @@ pub struct Row {
     pub reference: f64,
     pub tolerance: f64,
     pub pass: bool,
+}
+
+impl Row {
+    pub fn new(
+        case: impl Into<String>,
+        quantity: impl Into<String>,
+        measured: f64,
+        reference: f64,
+        tolerance: f64,
+    ) -> Self {
+        let pass = (measured - reference).abs() <= tolerance;
+        Self { case: case.into(), quantity: quantity.into(), measured, reference, tolerance, pass }
+    }
+
+    /// A lower bound: passes when measured ≥ reference (tolerance 0).
+    pub fn at_least(case: impl Into<String>, quantity: impl Into<String>, measured: f64, reference: f64) -> Self {
+        Self {
+            case: case.into(),
+            quantity: quantity.into(),
+            measured,
+            reference,
+            tolerance: 0.0,
+            pass: measured >= reference,
+        }
+    }
+}
+
+/// Parameters of a dry test box (paper's d_p, β, k_c) with restitution `e` and friction `mu`,
+/// no body force, 12 d_p wide and high.
+pub fn dry_params(e: f64, mu: f64) -> ParticleParams {
+    let mut p = ParticleParams::default();
+    p.model.preset = "dry".into();
+    p.model.coupling = "dry".into();
+    p.model.body = Some(false);
+    p.collision.e_n = e;
+    p.collision.mu_c = mu;
+    let l = 12.0 * p.physics.d_p;
+    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, l, Some(0));
+    p
+}
+
+/// Least-squares slope of log y against log x.
+pub fn fit_slope(x: &[f64], y: &[f64]) -> f64 {
+    let (lx, ly): (Vec<f64>, Vec<f64>) = x.iter().zip(y).map(|(a, b)| (a.ln(), b.ln())).unzip();
+    let n = lx.len() as f64;
+    let (mx, my) = (lx.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
+    let sxy: f64 = lx.iter().zip(&ly).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxx: f64 = lx.iter().map(|a| (a - mx) * (a - mx)).sum();
+    sxy / sxx
+}
+
+/// Which cases to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Suite {
+    /// Everything, including the 20 000-particle bed (about a minute in release).
+    Full,
+    /// The quick cases (CI tests), with a smaller bed.
+    Quick,
+}
+
+/// Runs the suite; `progress` receives each case's name before it runs.
+pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Vec<Row> {
+    let mut rows = Vec::new();
+    let mut case = |name: &str, f: &dyn Fn() -> Vec<Row>| {
+        progress(name);
+        rows.extend(f());
+    };
+    case("restitution / contact_time", &impact::restitution_rows);
+    case("oblique", &impact::oblique_rows);
+    case("energy", &|| energy::energy_rows(1000));
+    case("settling", &settling::settling_rows);
+    case("interpolation", &coupling::interpolation_rows);
+    case("deposition", &coupling::deposition_rows);
+    case("threads", &threads::thread_rows);
+    case("bed", &|| bed::bed_rows(if suite == Suite::Full { 20_000 } else { 3_000 }));
+    rows
 }

@@ -1,0 +1,80 @@
+//! Energy conservation: e_n = 1, μ_c = 0, no body force, ≥ 1000 particles in a periodic box
+//! (elastic walls at top and bottom). Kinetic plus contact-elastic energy must stay constant;
+//! the drift falls with Δt at the integrator's order.
+
+use super::{Row, dry_params, fit_slope};
+use crate::bedgen::Rng;
+use crate::params::{contact_time, volume};
+use crate::particles::Particles;
+use crate::solver::{Dem, FluidSource};
+
+/// Relative energy change after `t_end` contact times·100 and the number of collisions
+/// (total contact duration / t_c), at `steps` steps per contact.
+pub fn energy_drift(n: usize, steps: f64) -> (f64, f64) {
+    let mut p = dry_params(1.0, 0.0);
+    p.model.tangential = Some(false);
+    let d = p.physics.d_p;
+    let phi = 0.2;
+    let l = (n as f64 * volume(d) / phi).cbrt();
+    (p.bed.lx, p.bed.ly, p.bed.lz) = (l, l, l);
+    let m = p.physics.beta * volume(d);
+    let tc = contact_time(0.5 * m, p.collision.k_c, 1.0);
+    let dt = tc / steps;
+    p.time.dt = Some(dt);
+    let cfg = p.validate().expect("valid energy-box parameters");
+    // jittered cubic lattice, Gaussian velocities (seeded)
+    let per = (n as f64).cbrt().ceil() as usize;
+    let a = l / per as f64;
+    let mut rng = Rng::new(7);
+    let mut parts = Particles::default();
+    let gauss =
+        |rng: &mut Rng| (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (2.0 * std::f64::consts::PI * rng.uniform()).cos();
+    for k in 0..n {
+        let (i, j, kz) = (k % per, (k / per) % per, k / (per * per));
+        let jit = 0.4 * (a - d);
+        let x = [
+            (i as f64 + 0.5) * a + rng.range(-jit, jit),
+            (j as f64 + 0.5) * a + rng.range(-jit, jit),
+            (kz as f64 + 0.5) * a + rng.range(-jit, jit),
+        ];
+        parts.push(x, d, cfg.beta, false);
+        parts.v[k] = [gauss(&mut rng), gauss(&mut rng), gauss(&mut rng)];
+    }
+    let mut dem = Dem::new(cfg, parts).expect("energy box");
+    let e0 = dem.kinetic_energy() + dem.contact_energy();
+    let t_end = 300.0 * tc;
+    let mut contact_time_sum = 0.0;
+    while dem.time < t_end {
+        dem.step(dt, &FluidSource::None).expect("energy step");
+        contact_time_sum += dem.stats.contacts as f64 * dt;
+    }
+    let e1 = dem.kinetic_energy() + dem.contact_energy();
+    // each pair contact is counted from both sides
+    ((e1 - e0).abs() / e0, 0.5 * contact_time_sum / tc)
+}
+
+pub fn energy_rows(n: usize) -> Vec<Row> {
+    let ns = [10.0, 20.0, 40.0];
+    let res: Vec<(f64, f64)> = ns.iter().map(|s| energy_drift(n, *s)).collect();
+    let mut rows = Vec::new();
+    for (s, (drift, coll)) in ns.iter().zip(&res) {
+        // per collision: the error of one contact is O((Δt/t_c)^2); 1e-3 relative per
+        // collision at 10 steps bounds it with margin
+        rows.push(Row::new(
+            format!("energy_n{n}_steps{s}"),
+            "|dE|/E per collision",
+            drift / coll,
+            0.0,
+            1e-3 * (10.0 / s).powi(2),
+        ));
+    }
+    rows.push(Row::at_least(
+        format!("energy_n{n}"),
+        "collisions at 20 steps (>= 2 per particle)",
+        res[1].1,
+        2.0 * n as f64,
+    ));
+    let (x, y): (Vec<f64>, Vec<f64>) = ns.iter().zip(&res).map(|(s, r)| (*s, r.0 / r.1)).unzip();
+    rows.push(Row::new(format!("energy_n{n}_order"), "order of drift per collision", -fit_slope(&x, &y), 2.0, 0.5));
+    rows
+}

@@ -1,0 +1,166 @@
+//! Binary impacts against exact and rigid-body references.
+//!
+//! * Normal impact, particle–particle and particle–wall: the linear spring–dashpot gives the
+//!   restitution e_n and the contact time t_c = √(m_eff(π² + ln² e_n)/k_c) exactly (eq. 32,
+//!   PHYSICS.md note). Contact onset and release are located by linear interpolation of the
+//!   overlap between steps.
+//! * Oblique impact on the wall with friction: rigid-body impact theory for a solid sphere
+//!   (Maw, Barber & Fawcett 1976; Walton 1993): with ψ = v_t0/(μ(1+e) v_n0), sliding throughout
+//!   for ψ ≥ 7/2 (v_t1 = v_t0 − μ(1+e) v_n0, ω r = (5/2) μ(1+e) v_n0) and ending in rolling
+//!   otherwise (v_t1 = ω r = (5/7) v_t0).
+
+use super::{Row, dry_params, fit_slope};
+use crate::params::{contact_time, volume};
+use crate::particles::Particles;
+use crate::solver::{Dem, FluidSource};
+
+/// Measured restitution and contact time (relative to the exact ones) of a normal impact at
+/// `steps` steps per contact; `phase` ∈ [0, 1) sets where in a step the contact begins.
+pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
+    let mut p = dry_params(e, 0.0);
+    p.model.tangential = Some(false);
+    p.model.rotation = Some(false);
+    let d = p.physics.d_p;
+    let m = p.physics.beta * volume(d);
+    let tc = if wall { contact_time(m, p.collision.k_c, e) } else { contact_time(0.5 * m, p.collision.k_c, e) };
+    let dt = tc / steps;
+    p.time.dt = Some(dt);
+    p.time.min_steps_per_contact = 1.0;
+    let cfg = p.validate().expect("valid impact parameters");
+    let v0 = 1.0;
+    let mut parts = Particles::default();
+    let zc = 0.5 * cfg.domain.z1;
+    // initial gap so that the first touch is `phase` of a step after the start
+    let gap = (1.0 + phase) * dt * v0 * if wall { 1.0 } else { 2.0 };
+    if wall {
+        parts.push([0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, cfg.domain.z0 + 0.5 * d + gap], d, cfg.beta, false);
+        parts.v[0] = [0.0, 0.0, -v0];
+    } else {
+        let x0 = 0.5 * cfg.domain.lx;
+        parts.push([x0 - 0.5 * d - 0.5 * gap, 0.5 * cfg.domain.ly, zc], d, cfg.beta, false);
+        parts.push([x0 + 0.5 * d + 0.5 * gap, 0.5 * cfg.domain.ly, zc], d, cfg.beta, false);
+        parts.v[0] = [v0, 0.0, 0.0];
+        parts.v[1] = [-v0, 0.0, 0.0];
+    }
+    let mut dem = Dem::new(cfg, parts).expect("impact set-up");
+    let overlap = |dem: &Dem| {
+        if wall { 0.5 * d - (dem.p.x[0][2] - dem.cfg.domain.z0) } else { d - (dem.p.x[1][0] - dem.p.x[0][0]) }
+    };
+    let (mut t_in, mut t_out) = (None, None);
+    let mut prev = overlap(&dem);
+    let max_steps = (20.0 * steps) as usize + 20;
+    for _ in 0..max_steps {
+        let t0 = dem.time;
+        dem.step(dt, &FluidSource::None).expect("impact step");
+        let now = overlap(&dem);
+        if prev <= 0.0 && now > 0.0 && t_in.is_none() {
+            t_in = Some(t0 + dt * (-prev) / (now - prev));
+        }
+        if prev > 0.0 && now <= 0.0 && t_in.is_some() {
+            t_out = Some(t0 + dt * prev / (prev - now));
+            break;
+        }
+        prev = now;
+    }
+    let rel_out = if wall { dem.p.v[0][2] } else { dem.p.v[1][0] - dem.p.v[0][0] };
+    let rel_in = if wall { v0 } else { 2.0 * v0 };
+    let (t_in, t_out) = (t_in.unwrap_or(f64::NAN), t_out.unwrap_or(f64::NAN));
+    (rel_out / rel_in, (t_out - t_in) / tc)
+}
+
+/// Restitution and contact-time rows: 1 % at 20 steps per contact, 3 % at 10, and the fitted
+/// order over 10…80 steps (expected 2, the integrator's order).
+pub fn restitution_rows() -> Vec<Row> {
+    let mut rows = Vec::new();
+    for wall in [false, true] {
+        let kind = if wall { "wall" } else { "pair" };
+        for e in [0.05, 0.3, 0.7, 0.99] {
+            let ns = [10.0, 20.0, 40.0, 80.0];
+            let res: Vec<(f64, f64)> = ns.iter().map(|n| normal_impact(e, *n, wall, 0.37)).collect();
+            let err_e: Vec<f64> = res.iter().map(|r| (r.0 / e - 1.0).abs()).collect();
+            let err_t: Vec<f64> = res.iter().map(|r| (r.1 - 1.0).abs()).collect();
+            // Tolerances: 3 % at 10 steps and 1 % at 20 steps per contact are what a
+            // second-order scheme reaches with the heavy damping of e_n = 0.05 (ζ = 0.69);
+            // see VERIFICATION.md for the measured errors.
+            for (k, tol) in [(0usize, 0.03), (1, 0.01)] {
+                let n = ns[k];
+                rows.push(Row::new(format!("restitution_{kind}_e{e}_n{n}"), "e_n", res[k].0, e, tol * e));
+                rows.push(Row::new(format!("contact_time_{kind}_e{e}_n{n}"), "t_c/t_c_exact", res[k].1, 1.0, tol));
+            }
+            let ok: Vec<(f64, f64)> =
+                ns.iter().zip(&err_e).filter(|(_, e)| **e > 1e-9).map(|(n, e)| (*n, *e)).collect();
+            if ok.len() >= 3 {
+                let (x, y): (Vec<f64>, Vec<f64>) = ok.into_iter().unzip();
+                // error ∝ N^−p: second order within ±0.4 (the error is not yet asymptotic at 10)
+                rows.push(Row::new(format!("restitution_{kind}_e{e}_order"), "order", -fit_slope(&x, &y), 2.0, 0.4));
+            }
+            let (x, y): (Vec<f64>, Vec<f64>) = ns.iter().zip(&err_t).map(|(n, e)| (*n, *e)).unzip();
+            rows.push(Row::new(format!("contact_time_{kind}_e{e}_order"), "order", -fit_slope(&x, &y), 2.0, 0.4));
+        }
+    }
+    rows
+}
+
+/// Oblique impact on the bottom wall: returns (v_t1/v_t0, ω r / v_t0, rebound angle tan).
+pub fn oblique_impact(tan_in: f64, e: f64, mu: f64, steps: f64) -> (f64, f64, f64) {
+    let mut p = dry_params(e, mu);
+    p.collision.rolling = 0.0;
+    let d = p.physics.d_p;
+    let m = p.physics.beta * volume(d);
+    let tc = contact_time(m, p.collision.k_c, e);
+    let dt = tc / steps;
+    p.time.dt = Some(dt);
+    p.time.min_steps_per_contact = 1.0;
+    let cfg = p.validate().expect("valid oblique parameters");
+    let vn = 1.0;
+    let vt = tan_in * vn;
+    let mut parts = Particles::default();
+    parts.push([0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, cfg.domain.z0 + 0.5 * d + 0.5 * dt * vn], d, cfg.beta, false);
+    parts.v[0] = [vt, 0.0, -vn];
+    let mut dem = Dem::new(cfg, parts).expect("oblique set-up");
+    let mut touched = false;
+    for _ in 0..(20.0 * steps) as usize {
+        dem.step(dt, &FluidSource::None).expect("oblique step");
+        let gap = dem.p.x[0][2] - dem.cfg.domain.z0 - 0.5 * d;
+        if gap < 0.0 {
+            touched = true;
+        } else if touched {
+            break;
+        }
+    }
+    let v = dem.p.v[0];
+    let w = dem.p.omega[0];
+    // ω_y > 0 for a sphere sliding in +x on a floor below it
+    (v[0] / vt, w[1] * 0.5 * d / vt, v[0] / v[2])
+}
+
+/// Rigid-body theory for the same impact: (v_t1/v_t0, ω r / v_t0, tan of the rebound angle).
+pub fn rigid_body(tan_in: f64, e: f64, mu: f64) -> (f64, f64, f64) {
+    let psi = tan_in / (mu * (1.0 + e));
+    let (vt1, wr) = if psi >= 3.5 { (1.0 - 1.0 / psi, 2.5 / psi) } else { (5.0 / 7.0, 5.0 / 7.0) };
+    (vt1, wr, vt1 * tan_in / e)
+}
+
+pub fn oblique_rows() -> Vec<Row> {
+    let (e, mu) = (0.3, 0.4);
+    let mut rows = Vec::new();
+    for tan_in in [0.25, 0.5, 1.0, 3.0, 5.0, 10.0] {
+        let m = oblique_impact(tan_in, e, mu, 100.0);
+        let r = rigid_body(tan_in, e, mu);
+        let regime = if tan_in / (mu * (1.0 + e)) >= 3.5 { "sliding" } else { "rolling" };
+        // Tolerance 5 % of v_t0: eq. 35 bounds friction by μ|F_n| and the linear normal force
+        // turns slightly attractive before release, so the soft contact takes a little more
+        // friction impulse than μ(1+e) m v_n; in the rolling regime the viscous stick
+        // (η_t = η_n) leaves a small residual slip at release.
+        rows.push(Row::new(format!("oblique_{regime}_tan{tan_in}"), "v_t1/v_t0", m.0, r.0, 0.05));
+        rows.push(Row::new(format!("oblique_{regime}_tan{tan_in}"), "omega r/v_t0", m.1, r.1, 0.05));
+        rows.push(Row::new(
+            format!("oblique_{regime}_tan{tan_in}"),
+            "tan rebound angle",
+            m.2,
+            r.2,
+            0.05 * r.2.abs().max(1.0),
+        ));
+    }
+    rows
+}
