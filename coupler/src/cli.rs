@@ -114,8 +114,11 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
     let (mut solver, threads) = crate::roles::build(&scene, role)?;
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
     let with_peer = handshake::roles(&scene).len() == 2;
-    transport::shell::run(args, solver.as_mut(), &text, with_peer).with_context(|| format!("{role} solver"))?;
-    Ok(())
+    match transport::shell::run(args, solver.as_mut(), &text, with_peer) {
+        // Already reported to the coupler through the status stream, which prints it once.
+        Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
+        r => r.with_context(|| format!("{role} solver")),
+    }
 }
 
 /// Parses the command line, runs the command, maps errors to a message and exit status 1.

@@ -2,6 +2,7 @@
 
 use crate::scene::Scene;
 use fluid_proc::prescribed::PrescribedFlow;
+use fluid_proc::role::FluidRole;
 use particle_proc::role::ParticleRole;
 use schemas::ParamError;
 use schemas::solver::{CoupledSolver, Role};
@@ -15,8 +16,11 @@ pub fn build(scene: &Scene, role: Role) -> Result<(Box<dyn CoupledSolver>, usize
                     PrescribedFlow::new(p.clone(), scene.fluid_outputs()).map_err(|e| e.within("prescribed_flow"))?;
                 return Ok((Box::new(flow), 1));
             }
-            if scene.fluid.is_some() {
-                return Err(ParamError::new("fluid", "sem", "[prescribed_flow] until the SEM process role is wired"));
+            if let Some(f) = &scene.fluid {
+                let cfg = f.validate()?;
+                let role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
+                    .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
+                return Ok((Box::new(role), f.threads.max(1)));
             }
             Err(ParamError::new("fluid", "absent", "a [fluid] or [prescribed_flow] section"))
         }

@@ -77,6 +77,24 @@ fn replay_reproduces_both_solvers_and_catches_a_changed_parameter() {
 }
 
 #[test]
+fn replay_reproduces_the_sem_fluid_bit_for_bit() {
+    let dir = scratch("replay-sem");
+    let scene = write(&dir, "scene.toml", &sem_tracer_scene(12));
+    let out = dir.join("out");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mcap = out.join("run.mcap");
+    let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "fluid"]);
+    assert!(o.status.success(), "fluid replay: {}", text(&o));
+    assert!(text(&o).contains("12 steps"), "{}", text(&o));
+    // A changed Re_τ is caught at the first step it affects: the initial profile, in wall units.
+    let changed = write(&dir, "changed.toml", &sem_tracer_scene(12).replace("[fluid]\n", "[fluid]\nre_tau = 181.0\n"));
+    let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "fluid", "--scene", changed.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("first divergence at step 0: fluid/fields u[0]"), "{}", text(&o));
+}
+
+#[test]
 fn one_way_coupling_is_identical_in_both_schemes() {
     // One-way: the fluid never reads the particles, so Jacobi and Gauss–Seidel consume the
     // same fields(n) — the recordings must agree bit for bit; the time per step differs.

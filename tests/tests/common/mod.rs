@@ -49,6 +49,41 @@ tau = {tau}
     )
 }
 
+/// A one-way scene with the SEM fluid (a small perturbed channel) and the Stokes tracers.
+pub fn sem_tracer_scene(steps: u64) -> String {
+    format!(
+        r#"
+[run]
+steps = {steps}
+dt = 3e-4
+timeout = 30.0
+
+[executables]
+particle = "{exe}"
+
+[fluid]
+lx = 1.0
+ly = 0.5
+z1 = 1.0
+ex = 4
+ey = 2
+ez = 4
+order = 5
+[fluid.initial]
+kind = "perturbed"
+base = "reichardt"
+amplitude = 0.1
+seed = 3
+
+[external_particles]
+needs = ["u"]
+[external_particles.settings]
+n = 300
+"#,
+        exe = tracers().display()
+    )
+}
+
 pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
