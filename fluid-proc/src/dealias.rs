@@ -27,45 +27,33 @@ pub struct Dealias {
     wf: Vec<f64>,
 }
 
-/// Apply the m × n matrix `a` (row-major; `at` its n × m transpose) along direction `dir`
-/// of the 3-D array `input` of shape `dims` (x fastest); `out` has `dims[dir]` → m.
+/// Apply the m × n matrix `a` (row-major; `at` its n × m transpose, i.e. `a` column-major
+/// is `at`) along direction `dir` of the 3-D array `input` of shape `dims` (x fastest);
+/// `out` has `dims[dir]` → m. Each pass is a small GEMM on the column-major views.
 fn along(a: &[f64], at: &[f64], m: usize, dims: [usize; 3], dir: usize, input: &[f64], out: &mut [f64]) {
+    use faer::linalg::matmul::matmul;
+    use faer::{Accum, MatMut, MatRef, Par};
     let [n0, n1, n2] = dims;
     let n = dims[dir];
+    // `at` read column-major as n × m is `a` transposed; read as m × n it is `a`... so:
+    // A (m × n) column-major = `at` viewed as (m, n) col-major; Aᵀ (n × m) = `a` col-major.
+    let a_cm = MatRef::from_column_major_slice(at, m, n);
+    let at_cm = MatRef::from_column_major_slice(a, n, m);
     match dir {
         0 => {
-            for (src, dst) in input.chunks_exact(n0).zip(out.chunks_exact_mut(m)) {
-                dst.fill(0.0);
-                for (q, &v) in src.iter().enumerate() {
-                    let col = &at[q * m..(q + 1) * m];
-                    dst.iter_mut().zip(col).for_each(|(d, c)| *d += c * v);
-                }
-            }
+            let x = MatRef::from_column_major_slice(input, n0, n1 * n2);
+            matmul(MatMut::from_column_major_slice_mut(out, m, n1 * n2), Accum::Replace, a_cm, x, 1.0, Par::Seq);
         }
         1 => {
             for k in 0..n2 {
-                for i in 0..m {
-                    let dst = &mut out[n0 * (i + m * k)..n0 * (i + 1 + m * k)];
-                    dst.fill(0.0);
-                    for q in 0..n1 {
-                        let w = a[i * n + q];
-                        let src = &input[n0 * (q + n1 * k)..n0 * (q + 1 + n1 * k)];
-                        dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
-                    }
-                }
+                let x = MatRef::from_column_major_slice(&input[n0 * n1 * k..n0 * n1 * (k + 1)], n0, n1);
+                let o = MatMut::from_column_major_slice_mut(&mut out[n0 * m * k..n0 * m * (k + 1)], n0, m);
+                matmul(o, Accum::Replace, x, at_cm, 1.0, Par::Seq);
             }
         }
         _ => {
-            let plane = n0 * n1;
-            for i in 0..m {
-                let dst = &mut out[plane * i..plane * (i + 1)];
-                dst.fill(0.0);
-                for q in 0..n2 {
-                    let w = a[i * n + q];
-                    let src = &input[plane * q..plane * (q + 1)];
-                    dst.iter_mut().zip(src).for_each(|(d, s)| *d += w * s);
-                }
-            }
+            let x = MatRef::from_column_major_slice(input, n0 * n1, n2);
+            matmul(MatMut::from_column_major_slice_mut(out, n0 * n1, m), Accum::Replace, x, at_cm, 1.0, Par::Seq);
         }
     }
 }

@@ -124,7 +124,7 @@ impl Fdm {
         );
         // 4. divide by the eigenvalues of the 3-D operator.
         let (lx, ly, lz) = (&self.ex.lam, &self.ey.lam, &self.ez.lam);
-        tmp[..nx * ny * mz].par_chunks_mut(nx).enumerate().for_each(|(row, r)| {
+        tmp[..nx * ny * mz].par_chunks_mut(nx).enumerate().with_min_len(64).for_each(|(row, r)| {
             let (j, k) = (row % ny, row / ny);
             for (i, v) in r.iter_mut().enumerate() {
                 let d = h1 * (lx[i] + ly[j] + lz[k]) + h0;

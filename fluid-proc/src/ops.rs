@@ -35,6 +35,10 @@ struct ElementMatrices {
     wdt: Vec<f64>,
     /// D̂ᵀ diag(ρ) D̂: the reference stiffness (times 2/h per element).
     k: Vec<f64>,
+    /// The three matrices transposed (for the x pass, vectorised over the output node).
+    wd_t: Vec<f64>,
+    wdt_t: Vec<f64>,
+    k_t: Vec<f64>,
 }
 
 /// Operators on scalar fields stored on the unique nodes of a [`BoxMesh`].
@@ -45,6 +49,8 @@ pub struct Ops {
     /// Per axis, per element: 2 / h_e.
     inv_half_h: [Vec<f64>; 3],
     ones: [Vec<f64>; 3],
+    /// Per axis: 1 / assembled weight.
+    inv_weights: [Vec<f64>; 3],
 }
 
 /// Which 1-D element matrix a pass applies.
@@ -69,9 +75,12 @@ impl Ops {
                 k[a * np + b] = (0..np).map(|c| g.d[c * np + a] * g.weights[c] * g.d[c * np + b]).sum();
             }
         }
+        let tr = |m: &[f64]| (0..np * np).map(|q| m[(q % np) * np + q / np]).collect::<Vec<f64>>();
+        let (wd_t, wdt_t, k_t) = (tr(&wd), tr(&wdt), tr(&k));
         let inv_half_h = std::array::from_fn(|d| (0..mesh.axes[d].n_el).map(|e| 2.0 / mesh.axes[d].h(e)).collect());
         let ones = std::array::from_fn(|d| vec![1.0; mesh.axes[d].n_el]);
-        Self { mesh, mats: ElementMatrices { wd, wdt, k }, inv_half_h, ones }
+        let inv_weights = std::array::from_fn(|d| mesh.axes[d].weights.iter().map(|w| 1.0 / w).collect());
+        Self { inv_weights, mesh, mats: ElementMatrices { wd, wdt, k, wd_t, wdt_t, k_t }, inv_half_h, ones }
     }
 
     pub fn n(&self) -> usize {
@@ -80,29 +89,34 @@ impl Ops {
 
     /// `out = Σ_e s_e M (f restricted to e)` along axis `ax`, summed at shared nodes.
     pub fn apply(&self, op: Op1d, ax: usize, f: &[f64], out: &mut [f64]) {
-        let (m, scale) = match op {
-            Op1d::WeightedDeriv => (&self.mats.wd, &self.ones[ax]),
-            Op1d::WeightedDerivT => (&self.mats.wdt, &self.ones[ax]),
-            Op1d::Stiffness => (&self.mats.k, &self.inv_half_h[ax]),
+        let (m, mt, scale) = match op {
+            Op1d::WeightedDeriv => (&self.mats.wd, &self.mats.wd_t, &self.ones[ax]),
+            Op1d::WeightedDerivT => (&self.mats.wdt, &self.mats.wdt_t, &self.ones[ax]),
+            Op1d::Stiffness => (&self.mats.k, &self.mats.k_t, &self.inv_half_h[ax]),
         };
         let [nx, ny, nz] = self.mesh.dims();
         let axis = &self.mesh.axes[ax];
         let np = self.mesh.gll.np();
         debug_assert_eq!(f.len(), nx * ny * nz);
         match ax {
-            0 => out.par_chunks_mut(nx).zip(f.par_chunks(nx)).for_each(|(o, fr)| {
+            0 => out.par_chunks_mut(nx).zip(f.par_chunks(nx)).with_min_len(64).for_each(|(o, fr)| {
                 o.fill(0.0);
+                let mut loc = [0.0; crate::gll::ORDER_MAX + 1];
                 for e in 0..axis.n_el {
                     let s = scale[e];
                     let base = e * axis.order;
-                    for a in 0..np {
-                        let row = &m[a * np..(a + 1) * np];
-                        let mut acc = 0.0;
-                        for b in 0..np {
-                            acc += row[b] * fr[(base + b) % nx];
-                        }
-                        o[(base + a) % nx] += s * acc;
+                    // the last periodic element wraps its end node to node 0
+                    let wrap = base + axis.order == nx;
+                    loc[..np - 1].copy_from_slice(&fr[base..base + np - 1]);
+                    loc[np - 1] = if wrap { fr[0] } else { fr[base + np - 1] };
+                    let mut res = [0.0; crate::gll::ORDER_MAX + 1];
+                    for (b, &v) in loc[..np].iter().enumerate() {
+                        let col = &mt[b * np..(b + 1) * np];
+                        res[..np].iter_mut().zip(col).for_each(|(r, c)| *r += c * v);
                     }
+                    o[base..base + np - 1].iter_mut().zip(&res[..np - 1]).for_each(|(o, r)| *o += s * r);
+                    let g = if wrap { 0 } else { base + np - 1 };
+                    o[g] += s * res[np - 1];
                 }
             }),
             _ => {
@@ -147,7 +161,7 @@ impl Ops {
     /// Multiply `f` node-wise by `g(node index along ax)`.
     fn scale_along(&self, ax: usize, f: &mut [f64], g: impl Fn(usize) -> f64 + Sync) {
         let [nx, ny, _] = self.mesh.dims();
-        f.par_chunks_mut(nx).enumerate().for_each(|(row, r)| {
+        f.par_chunks_mut(nx).enumerate().with_min_len(64).for_each(|(row, r)| {
             let (j, k) = (row % ny, row / ny);
             match ax {
                 0 => r.iter_mut().enumerate().for_each(|(i, v)| *v *= g(i)),
@@ -161,7 +175,7 @@ impl Ops {
     pub fn mul_mass(&self, f: &mut [f64], skip: Option<usize>) {
         let [nx, ny, _] = self.mesh.dims();
         let w = &self.mesh.axes;
-        f.par_chunks_mut(nx).enumerate().for_each(|(row, r)| {
+        f.par_chunks_mut(nx).enumerate().with_min_len(64).for_each(|(row, r)| {
             let (j, k) = (row % ny, row / ny);
             let wyz = if skip == Some(1) { 1.0 } else { w[1].weights[j] }
                 * if skip == Some(2) { 1.0 } else { w[2].weights[k] };
@@ -176,8 +190,8 @@ impl Ops {
     /// ∂f/∂x_ax at the nodes (mass-weighted average at element faces).
     pub fn deriv(&self, ax: usize, f: &[f64], out: &mut [f64]) {
         self.apply(Op1d::WeightedDeriv, ax, f, out);
-        let w = &self.mesh.axes[ax].weights;
-        self.scale_along(ax, out, |g| 1.0 / w[g]);
+        let w = &self.inv_weights[ax];
+        self.scale_along(ax, out, |g| w[g]);
     }
 
     /// Gradient of a scalar.

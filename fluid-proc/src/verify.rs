@@ -72,10 +72,11 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
         push(Row::new(case, "decades of error per unit N (fitted)", rate, 1.5, 1.0), &mut rows);
     }
     // Temporal convergence: fitted slope of log err vs log dt equals k for BDFk (±0.25:
-    // the asymptotic range is entered from above, and the finest step nears the floor).
+    // the asymptotic range is entered from above). Spatial floors (≈ 1e-12 Taylor–Green at
+    // N = 14 on 2×2; ≈ 1e-8 eddies at N = 14 on 6×6) lie below the finest temporal error.
     for (case, flow, n, el, t_end, dts, dealias) in [
         ("taylor_green_temporal", Flow2d::TaylorGreen, 14, 2, 1.0, [0.04, 0.02, 0.01], false),
-        ("eddy_temporal", Flow2d::Eddy, 12, 4, 0.2, [0.004, 0.002, 0.001], true),
+        ("eddy_temporal", Flow2d::Eddy, 14, 6, 0.2, [0.004, 0.003, 0.002], false),
     ] {
         for k in 1..=3 {
             let errs: Vec<f64> = dts
