@@ -58,15 +58,9 @@ pub fn energy_rows(n: usize) -> Vec<Row> {
     let res: Vec<(f64, f64)> = ns.iter().map(|s| energy_drift(n, *s)).collect();
     let mut rows = Vec::new();
     for (s, (drift, coll)) in ns.iter().zip(&res) {
-        // per collision: the error of one contact is O((Δt/t_c)^2); 1e-3 relative per
-        // collision at 10 steps bounds it with margin
-        rows.push(Row::new(
-            format!("energy_n{n}_steps{s}"),
-            "|dE|/E per collision",
-            drift / coll,
-            0.0,
-            1e-3 * (10.0 / s).powi(2),
-        ));
+        // 1e-6 relative per collision: two orders above the measured 1e-7 at 10 steps; the
+        // drift falls at second order to a round-off floor of ~2e-9 (VERIFICATION.md)
+        rows.push(Row::new(format!("energy_n{n}_steps{s}"), "|dE|/E per collision", drift / coll, 0.0, 1e-6));
     }
     rows.push(Row::at_least(
         format!("energy_n{n}"),
@@ -74,7 +68,8 @@ pub fn energy_rows(n: usize) -> Vec<Row> {
         res[1].1,
         2.0 * n as f64,
     ));
-    let (x, y): (Vec<f64>, Vec<f64>) = ns.iter().zip(&res).map(|(s, r)| (*s, r.0 / r.1)).unzip();
-    rows.push(Row::new(format!("energy_n{n}_order"), "order of drift per collision", -fit_slope(&x, &y), 2.0, 0.5));
+    // order between 10 and 20 steps per contact (above the round-off floor)
+    let order = -fit_slope(&ns[..2], &[res[0].0 / res[0].1, res[1].0 / res[1].1]);
+    rows.push(Row::at_least(format!("energy_n{n}_order"), "order of drift per collision, 10 to 20 steps", order, 2.0));
     rows
 }

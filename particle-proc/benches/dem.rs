@@ -1,0 +1,199 @@
+//! Throughput benchmark (not a test): particle-steps per second.
+//!
+//! 1. The LAMMPS anchor configuration (`shared/anchors/lammps-dense.in`): fcc lattice at
+//!    reduced density 1.3326 (φ ≈ 0.70), d = 1, mass 1, k_n = 2e5, γ_n = 50 (→ e_n = 0.883),
+//!    Δt = 1e-4, random velocities at T = 100, skin 0.1, 100 warm-up + 1000 timed steps;
+//!    normal only (gran/hooke, dampflag 0) and with friction μ = 0.5 (≈ gran/hooke/history).
+//!    Differences: walls at z instead of periodic z; our tangential law is eq. 35, not a
+//!    history spring.
+//! 2. A settled bed of the paper's parameters: collisions only, and the full EL3 model with
+//!    interpolation, bed surface and deposition every coupling step.
+//!
+//! Run: `CARGO_TARGET_DIR=/work/target-dem cargo bench -p particle-proc --bench dem -- [n]`.
+
+use particle_proc::bedgen::{Rng, generate};
+use particle_proc::params::ParticleParams;
+use particle_proc::particles::Particles;
+use particle_proc::role::ParticleRole;
+use particle_proc::solver::{Dem, FluidSource};
+use particle_proc::verify::threads::shear_fields;
+use schemas::solver::CoupledSolver;
+use schemas::{CouplingGrid, NodeFields};
+use std::time::Instant;
+
+fn lammps_box(n: usize, friction: bool, threads: usize) -> Dem {
+    let a = (4.0f64 / 1.3326).cbrt();
+    let l = n as f64 * a;
+    let mut p = ParticleParams::default();
+    p.model.preset = "dry".into();
+    p.model.coupling = "dry".into();
+    p.model.body = Some(false);
+    p.model.tangential = Some(friction);
+    p.model.rotation = Some(friction);
+    p.model.rolling = Some(false);
+    p.physics.d_p = 1.0;
+    p.physics.beta = 1.9099; // mass π/6 · 1.9099 = 1.000
+    p.collision.k_c = 2e5;
+    // LAMMPS: F = −m_eff γ_n v_n with m_eff = 1/2 → η = 25 = 2ζ√(k m_eff) → ζ, e
+    let zeta = 25.0 / (2.0 * (2e5f64 * 0.5).sqrt());
+    p.collision.e_n = (-std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt()).exp();
+    p.collision.mu_c = 0.5;
+    p.collision.skin = 0.1;
+    p.collision.max_overlap = 0.5;
+    p.time.dt = Some(1e-4);
+    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, l + 0.5, Some(0));
+    p.threads = threads;
+    let cfg = p.validate().expect("anchor parameters");
+    let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
+    let mut parts = Particles::default();
+    let mut rng = Rng::new(4928459);
+    let gauss =
+        |rng: &mut Rng| (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (2.0 * std::f64::consts::PI * rng.uniform()).cos();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                for b in basis {
+                    let x = [(i as f64 + b[0] + 0.25) * a, (j as f64 + b[1] + 0.25) * a, (k as f64 + b[2]) * a + 0.5];
+                    parts.push(x, 1.0, cfg.beta, false);
+                    let m = parts.len() - 1;
+                    parts.v[m] = [0, 1, 2].map(|_| 10.0 * gauss(&mut rng)); // √(T/m) = 10
+                }
+            }
+        }
+    }
+    Dem::new(cfg, parts).expect("anchor box")
+}
+
+struct Split {
+    rate: f64,
+    neighbors: f64,
+    contacts: f64,
+    hydro: f64,
+    integrate: f64,
+    deposition: f64,
+}
+
+fn report(name: &str, threads: usize, s: &Split) {
+    let total = s.neighbors + s.contacts + s.hydro + s.integrate + s.deposition;
+    let pct = |v: f64| 100.0 * v / total;
+    println!(
+        "| {name} | {threads} | {:.2} M | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
+        s.rate / 1e6,
+        pct(s.neighbors),
+        pct(s.contacts),
+        pct(s.hydro),
+        pct(s.integrate),
+        pct(s.deposition)
+    );
+}
+
+fn split_of(dem: &Dem, wall: f64, psteps: f64, deposition: f64) -> Split {
+    let t = dem.timings;
+    Split {
+        rate: psteps / wall,
+        neighbors: t.neighbors.as_secs_f64(),
+        contacts: t.contacts.as_secs_f64(),
+        hydro: t.hydro.as_secs_f64(),
+        integrate: t.integrate.as_secs_f64(),
+        deposition,
+    }
+}
+
+fn anchor(n: usize, friction: bool, threads: usize) -> Split {
+    let mut dem = lammps_box(n, friction, threads);
+    for _ in 0..100 {
+        dem.step(1e-4, &FluidSource::None).expect("warm-up");
+    }
+    dem.timings = Default::default();
+    let t0 = Instant::now();
+    let steps = 1000;
+    for _ in 0..steps {
+        dem.step(1e-4, &FluidSource::None).expect("anchor step");
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    split_of(&dem, wall, (dem.p.len() * steps) as f64, 0.0)
+}
+
+fn bed_params(threads: usize, n: usize) -> ParticleParams {
+    let mut p = particle_proc::verify::bed::bed_params(n);
+    p.threads = threads;
+    p
+}
+
+fn bed_collisions(bed: &Particles, threads: usize, steps: usize) -> Split {
+    let mut p = bed_params(threads, bed.len());
+    p.model.preset = "dry".into();
+    p.model.coupling = "dry".into();
+    let mut dem = Dem::new(p.validate().unwrap(), bed.clone()).unwrap();
+    let dt = dem.cfg.dt;
+    dem.step(dt, &FluidSource::None).unwrap();
+    dem.timings = Default::default();
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        dem.step(dt, &FluidSource::None).expect("bed step");
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    split_of(&dem, wall, (dem.p.n_mobile() * steps) as f64, 0.0)
+}
+
+fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32) -> Split {
+    let mut p = bed_params(threads, bed.len());
+    p.time.substeps = substeps;
+    let mut role = ParticleRole::new(p.validate().unwrap(), bed.clone()).unwrap();
+    let dom = role.config().domain;
+    let d = role.config().d_p;
+    // a grid like the paper's: Δx ≈ 1.5 d, Δy ≈ 0.5 d, Δz ≈ 0.1 d near… uniform 0.2 d here
+    let n = [(dom.lx / (1.5 * d)) as usize, (dom.ly / (0.5 * d)) as usize, (dom.z1 / (0.2 * d)) as usize + 1];
+    let g = CouplingGrid::uniform(n, dom.lx, dom.ly, dom.z0, dom.z1).unwrap();
+    role.set_grid(g.clone()).unwrap();
+    let fields = shear_fields(&g, role.inputs());
+    let dt = substeps as f64 * role.config().dt;
+    let mut out = NodeFields::zeros(role.outputs(), g.n_nodes());
+    let mut dep = 0.0;
+    let t0 = Instant::now();
+    for s in 0..couplings as u64 {
+        role.advance(s, s as f64 * dt, dt, fields.as_ref()).expect("advance");
+        let td = Instant::now();
+        role.publish(out.as_mut()).expect("publish");
+        dep += td.elapsed().as_secs_f64();
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    // deposition inside advance (φ for the bed surface) is counted in the remainder
+    let mut s = split_of(role.dem(), wall, (role.dem().p.n_mobile() * couplings * substeps as usize) as f64, dep);
+    s.integrate = wall - s.neighbors - s.contacts - s.hydro - dep;
+    s
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().filter(|a| !a.starts_with('-')).collect();
+    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
+    println!(
+        "| case | threads | particle-steps/s | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for threads in [1, 2] {
+        report(
+            &format!("anchor fcc n={n} ({} particles), normal only", 4 * n * n * n),
+            threads,
+            &anchor(n, false, threads),
+        );
+        report(&format!("anchor fcc n={n}, with friction + rotation"), threads, &anchor(n, true, threads));
+    }
+    let t0 = Instant::now();
+    let nbed = 20_000;
+    let cfg = bed_params(2, nbed).validate().unwrap();
+    let (bed, rep) = generate(&cfg).expect("bed");
+    eprintln!("bed of {} particles generated in {:.1} s ({} steps)", bed.len(), t0.elapsed().as_secs_f64(), rep.steps);
+    for threads in [1, 2] {
+        report(
+            &format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len()),
+            threads,
+            &bed_collisions(&bed, threads, 400),
+        );
+        report(
+            &format!("settled bed {} particles, EL3 all forces + interpolation + deposition (10 sub-steps)", bed.len()),
+            threads,
+            &bed_full(&bed, threads, 20, 10),
+        );
+    }
+}
