@@ -4,6 +4,7 @@
 pub mod bdf;
 pub mod bed;
 pub mod cases;
+pub mod channel;
 pub mod checkpoint;
 pub mod dealias;
 pub mod error;

@@ -57,19 +57,16 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
         let ns: Vec<f64> = orders.iter().map(|&n| n as f64).collect();
         let lg: Vec<f64> = errs.iter().map(|e| e.log10()).collect();
         let rate = -fitted_slope_lin(&ns, &lg);
-        for (n, e) in orders.iter().zip(&errs) {
-            push(
-                Row::new(
-                    case,
-                    format!("max velocity error, N={n}, {el}x{el} elements"),
-                    *e,
-                    0.0,
-                    if *n == *orders.last().expect("non-empty") { fine_tol } else { f64::INFINITY },
-                ),
-                &mut rows,
-            );
-        }
-        push(Row::new(case, "decades of error per unit N (fitted)", rate, 1.5, 1.0), &mut rows);
+        let (n_fine, e_fine) = (*orders.last().expect("non-empty"), *errs.last().expect("non-empty"));
+        push(
+            Row::new(case, format!("max velocity error, N={n_fine}, {el}x{el} elements"), e_fine, 0.0, fine_tol),
+            &mut rows,
+        );
+        let listed: Vec<String> = orders.iter().zip(&errs).map(|(n, e)| format!("N{n}:{e:.1e}")).collect();
+        push(
+            Row::new(case, format!("decades of error per unit N, fitted ({})", listed.join(" ")), rate, 1.5, 1.0),
+            &mut rows,
+        );
     }
     // Temporal convergence: fitted slope of log err vs log dt equals k for BDFk (±0.25:
     // the asymptotic range is entered from above). Spatial floors (≈ 1e-12 Taylor–Green at
