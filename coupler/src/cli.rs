@@ -58,6 +58,21 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run both solvers' verification suites and the coupling cases: measured vs reference.
+    /// Exit status non-zero when any row fails.
+    Verify {
+        #[arg(long)]
+        json: bool,
+        /// The DEM's quick cases (CI-sized bed) instead of the full suite.
+        #[arg(long)]
+        quick: bool,
+        /// Which suites.
+        #[arg(long, value_enum, default_value = "all")]
+        suite: crate::verify::Suites,
+        /// Scratch directory for the coupling cases' runs.
+        #[arg(long, default_value = "runs/verify")]
+        work: PathBuf,
+    },
     /// Write a recording's fields, feedback, bed statistics and particles as VTK files
     /// (`.vtr`, `.vtp`, one `.pvd` series per stream) for ParaView.
     Export {
@@ -151,6 +166,18 @@ pub fn main() -> ExitCode {
             } else {
                 print!("{}", crate::explain::explain_text(&scene));
             }
+            Ok(())
+        })(),
+        Cmd::Verify { json, quick, suite, work } => (|| {
+            let rows = crate::verify::run(suite, quick, &work, |name| eprintln!("running {name} ..."));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                print!("{}", schemas::verify::table(&rows));
+            }
+            let failed = rows.iter().filter(|r| !r.pass).count();
+            anyhow::ensure!(failed == 0, "{failed} of {} verification rows failed", rows.len());
+            eprintln!("all {} rows pass", rows.len());
             Ok(())
         })(),
         Cmd::Export { recording, vtk } => (|| {

@@ -11,6 +11,7 @@ pub mod replay;
 pub mod roles;
 pub mod scene;
 pub mod supervise;
+pub mod verify;
 pub mod vtk;
 
 use std::collections::BTreeMap;

@@ -8,6 +8,7 @@ pub mod error;
 pub mod fields;
 pub mod grid;
 pub mod solver;
+pub mod verify;
 pub mod wire;
 
 pub use error::ParamError;
