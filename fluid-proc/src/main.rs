@@ -187,10 +187,51 @@ fn channel(
                 (steps - step) as f64 * el_s / step as f64
             );
             std::fs::write(out.join(format!("channel_{name}_history.csv")), &history)?;
+            if stats.samples > 0 {
+                let run = Run { kind, name, el, order, dt, t_end: s.state.t, t_avg, threads, out: &out };
+                write_outputs(&run, &s, &stats, &history, start.elapsed().as_secs_f64(), step)?;
+            }
         }
     }
-    let wall = start.elapsed().as_secs_f64();
-    std::fs::write(out.join(format!("channel_{name}_history.csv")), &history)?;
+    let summary = write_outputs(
+        &Run { kind, name, el, order, dt, t_end, t_avg, threads, out: &out },
+        &s,
+        &stats,
+        &history,
+        start.elapsed().as_secs_f64(),
+        steps,
+    )?;
+    print!("{summary}");
+    Ok(())
+}
+
+/// Settings of a channel run, for its output files.
+struct Run<'a> {
+    kind: ChannelKind,
+    name: &'static str,
+    el: [usize; 3],
+    order: usize,
+    dt: f64,
+    t_end: f64,
+    t_avg: f64,
+    threads: usize,
+    out: &'a std::path::Path,
+}
+
+/// Writes history, profiles (CSV), summary (markdown) and the plot (SVG) of the averages
+/// so far; returns the summary.
+fn write_outputs(
+    r: &Run<'_>,
+    s: &FluidSolver,
+    stats: &ChannelStats,
+    history: &str,
+    wall: f64,
+    steps: usize,
+) -> Result<String> {
+    let Run { kind, name, el, order, dt, t_end, t_avg, threads, out } = *r;
+    let cfg = &s.cfg;
+    let l = [cfg.params.lx, cfg.params.ly];
+    std::fs::write(out.join(format!("channel_{name}_history.csv")), history)?;
     let pr = stats.profiles(&s);
     let ut = pr.tau_w.sqrt();
     let nz = pr.z.len();
@@ -250,8 +291,7 @@ fn channel(
     );
     std::fs::write(out.join(format!("channel_{name}_summary.md")), &summary)?;
     std::fs::write(out.join(format!("channel_{name}.svg")), svg(&csv))?;
-    print!("{summary}");
-    Ok(())
+    Ok(summary)
 }
 
 /// A two-panel SVG: U⁺(y⁺) (log y⁺) and rms⁺(y⁺), ours (solid) vs MKM (dashed).
