@@ -311,4 +311,36 @@ impl CoupledSolver for ParticleRole {
         self.phi_valid = false;
         Ok(())
     }
+
+    /// `particle/state`: x, y, z, v, ω as nine arrays over the particles (STATE_LAYOUT).
+    fn state_len(&self) -> usize {
+        9 * self.dem.p.len()
+    }
+
+    fn write_state(&self, out: &mut [f64]) {
+        let p = &self.dem.p;
+        let n = p.len();
+        for (block, field) in [&p.x, &p.v, &p.omega].into_iter().enumerate() {
+            for (i, a) in field.iter().enumerate() {
+                for c in 0..3 {
+                    out[(3 * block + c) * n + i] = a[c];
+                }
+            }
+        }
+    }
+
+    /// `bed/stats`: z_b and the flux q (eq. 45) on the x–y nodes (BED_LAYOUT).
+    fn bed_stats_len(&self) -> usize {
+        self.grid.as_ref().map_or(0, |g| 4 * g.nx() * g.ny())
+    }
+
+    fn write_bed_stats(&mut self, out: &mut [f64]) {
+        if let Some(b) = self.bed_stats() {
+            let m = b.zb.len();
+            out[..m].copy_from_slice(&b.zb);
+            for (c, q) in b.q.iter().enumerate() {
+                out[(1 + c) * m..(2 + c) * m].copy_from_slice(q);
+            }
+        }
+    }
 }

@@ -121,6 +121,34 @@ impl std::fmt::Debug for Dem {
 
 const CHUNK: usize = 256;
 
+/// Stores the end-of-step forces of one particle and its accelerations a, α.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn store_forces(
+    d: &mut Dyn,
+    c: &ContactSum,
+    h: &HydroForce,
+    fixed: bool,
+    rotation: bool,
+    body: V3,
+    mass: f64,
+    inertia: f64,
+) {
+    d.fc = c.force;
+    d.tc = c.torque;
+    d.fh = h.force;
+    d.th = h.torque;
+    d.ffb = h.feedback;
+    d.n_contacts = c.n_contacts;
+    if fixed {
+        d.acc = [0.0; 3];
+        d.alpha = [0.0; 3];
+    } else {
+        d.acc = scale(add(add(c.force, h.force), body), 1.0 / mass);
+        d.alpha = if rotation { scale(add(c.torque, h.torque), 1.0 / inertia) } else { [0.0; 3] };
+    }
+}
+
 impl Dem {
     /// A solver for `particles` under `cfg`; checks the particles against the domain.
     pub fn new(cfg: Config, particles: Particles) -> Result<Self, DemError> {
@@ -252,6 +280,22 @@ impl Dem {
         self.hydro.force(&s, v, w, self.p.d[i], self.p.beta[i])
     }
 
+    /// Particle `k` as a contact partner with contact radius `r`.
+    #[inline(always)]
+    fn body_of(&self, k: usize, r: f64) -> Body {
+        let p = &self.p;
+        let (m, inertia) = (self.mass_phys[k], self.inertia[k]);
+        let m_t = if self.cfg.model.rotation { m / (1.0 + m * r * r / inertia) } else { m };
+        Body {
+            r,
+            m,
+            inertia,
+            v_start: p.v[k],
+            w_start: p.omega[k],
+            slip_mobility: if p.fixed[k] { 0.0 } else { self.dynm[k].n_contacts.max(1) as f64 / m_t },
+        }
+    }
+
     /// All contacts of particle `i` over the current step (walls included).
     fn contacts_of(&self, i: usize, dt: f64) -> ContactSum {
         let mut acc = ContactSum::default();
@@ -260,20 +304,8 @@ impl Dem {
         }
         let p = &self.p;
         let dom = &self.cfg.domain;
-        let body = |k: usize, r: f64| -> Body {
-            let (m, inertia) = (self.mass_phys[k], self.inertia[k]);
-            let m_t = if self.cfg.model.rotation { m / (1.0 + m * r * r / inertia) } else { m };
-            Body {
-                r,
-                m,
-                inertia,
-                v_start: p.v[k],
-                w_start: p.omega[k],
-                slip_mobility: if p.fixed[k] { 0.0 } else { self.dynm[k].n_contacts.max(1) as f64 / m_t },
-            }
-        };
         let ri = 0.5 * p.d[i];
-        let bi = body(i, ri);
+        let bi = self.body_of(i, ri);
         for &j in self.nl.neighbors(i) {
             let j = j as usize;
             let rj = 0.5 * p.d[j];
@@ -283,7 +315,7 @@ impl Dem {
             if dot(r0, r0) >= reach2 && dot(r1, r1) >= reach2 {
                 continue; // apart over the whole step
             }
-            let bj = body(j, rj);
+            let bj = self.body_of(j, rj);
             let pair = Pair {
                 r0,
                 r1,
@@ -309,6 +341,9 @@ impl Dem {
             ([0.0, 0.0, dom.z0 - z_old], [0.0, 0.0, dom.z0 - z_new]),
             ([0.0, 0.0, dom.z1 - z_old], [0.0, 0.0, dom.z1 - z_new]),
         ] {
+            if r0[2].abs() >= ri && r1[2].abs() >= ri {
+                continue;
+            }
             let pair = Pair { r0, r1, reach: ri, m_eff: bi.m, i_red: bi.inertia, r_roll: ri, zeta: self.law.zeta_wall };
             let ov = self.law.add(&pair, &bi, &wall, dt, &mut acc);
             acc.max_overlap = acc.max_overlap.max(ov / p.d[i]);
@@ -348,10 +383,15 @@ impl Dem {
         let this = &*self;
         let fnorm: Vec<V3> =
             this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.normal_force_of(i)).collect());
-        for i in 0..n {
-            cs[i].force = add(cs[i].force, fnorm[i]);
-            self.set_forces(i, &cs[i], &hs[i]);
-        }
+        let rot = self.cfg.model.rotation;
+        let (body, mass, inertia, fixed) = (&self.body, &self.mass, &self.inertia, &self.p.fixed);
+        let dynm = &mut self.dynm;
+        self.pool.install(|| {
+            (dynm, cs).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (d, c))| {
+                c.force = add(c.force, fnorm[i]);
+                store_forces(d, c, &hs[i], fixed[i], rot, body[i], mass[i], inertia[i]);
+            })
+        });
     }
 
     fn rebuild_if_needed(&mut self) {
@@ -405,21 +445,8 @@ impl Dem {
     }
 
     fn set_forces(&mut self, i: usize, c: &ContactSum, h: &HydroForce) {
-        let d = &mut self.dynm[i];
-        d.fc = c.force;
-        d.tc = c.torque;
-        d.fh = h.force;
-        d.th = h.torque;
-        d.ffb = h.feedback;
-        d.n_contacts = c.n_contacts;
-        if self.p.fixed[i] {
-            d.acc = [0.0; 3];
-            d.alpha = [0.0; 3];
-        } else {
-            d.acc = scale(add(add(c.force, h.force), self.body[i]), 1.0 / self.mass[i]);
-            d.alpha =
-                if self.cfg.model.rotation { scale(add(c.torque, h.torque), 1.0 / self.inertia[i]) } else { [0.0; 3] };
-        }
+        let (fixed, rot) = (self.p.fixed[i], self.cfg.model.rotation);
+        store_forces(&mut self.dynm[i], c, h, fixed, rot, self.body[i], self.mass[i], self.inertia[i]);
     }
 
     /// One DEM step of length `dt`.
@@ -528,11 +555,13 @@ impl Dem {
         let t4 = std::time::Instant::now();
         let mut stats = StepStats { neighbor_builds: self.nl.builds, ..Default::default() };
         self.finish_forces(&mut cs, &hs);
-        for i in 0..n {
-            stats.contacts += cs[i].n_contacts as u64;
-            stats.max_overlap = stats.max_overlap.max(cs[i].max_overlap);
-            stats.torque_held += hs[i].torque_held as u64;
-        }
+        // integer sums and maxima: exact, so the reduction order does not matter
+        (stats.contacts, stats.max_overlap) = self.pool.install(|| {
+            cs.par_iter()
+                .map(|c| (c.n_contacts as u64, c.max_overlap))
+                .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+        });
+        stats.torque_held = self.pool.install(|| hs.par_iter().map(|h| h.torque_held as u64).sum());
         let finish = t4.elapsed();
         self.timings.contacts += finish;
         self.timings.integrate += t_start.elapsed() - (t3 - t0) - finish;
@@ -540,7 +569,8 @@ impl Dem {
         self.stats = stats;
         self.time += dt;
         self.steps += 1;
-        if let Some(i) = (0..n).find(|&i| cs[i].max_overlap > self.cfg.max_overlap) {
+        if stats.max_overlap > self.cfg.max_overlap {
+            let i = (0..n).find(|&i| cs[i].max_overlap > self.cfg.max_overlap).unwrap_or(0);
             return Err(StepError {
                 index: i,
                 quantity: "overlap",
@@ -548,7 +578,14 @@ impl Dem {
                 message: format!("overlap / d_p above collision.max_overlap = {}", self.cfg.max_overlap),
             });
         }
-        if let Some(i) = (0..n).find(|&i| !(self.p.v[i].iter().chain(&self.p.omega[i]).all(|c| c.is_finite()))) {
+        let (v, w) = (&self.p.v, &self.p.omega);
+        let bad = self.pool.install(|| {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .position_first(|i| !(v[i].iter().chain(&w[i]).all(|c| c.is_finite())))
+        });
+        if let Some(i) = bad {
             return Err(StepError {
                 index: i,
                 quantity: "v",
