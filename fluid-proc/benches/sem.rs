@@ -79,7 +79,9 @@ fn peak_rss_gib() -> f64 {
 
 /// Per-operator and whole-step cost, ns per unique point.
 fn ops_table(bw1: f64, bw2: f64) {
-    println!("\n## Operators and step (ns per unique grid point; roofline = bytes moved / triad bandwidth)\n");
+    println!(
+        "\n## Operators and step (ns per unique grid point; roofline = 16 B/point (read input, write output) at the triad bandwidth)\n"
+    );
     println!(
         "| N | elements | points | threads | deriv x | deriv y | deriv z | Helmholtz apply | FDM solve | convect (3/2) | step | deriv z % roofline | Helmholtz % roofline |"
     );
@@ -107,10 +109,10 @@ fn ops_table(bw1: f64, bw2: f64) {
                 let st = per(time(5, || {
                     s.advance(1e-3, None).unwrap();
                 }));
-                // bytes: a derivative pass reads f and writes out (16 B/point) + the
-                // weight scaling pass (16 B); Helmholtz: 3 passes + 3 scalings + sums ≈ 7 × 16 B
-                let roof_d = 32.0 / bw;
-                let roof_h = 7.0 * 16.0 / bw;
+                // roofline: the least traffic of the operator, read f + write out = 16 B/point,
+                // at the triad bandwidth (the implementation moves more: unfused passes)
+                let roof_d = 16.0 / bw;
+                let roof_h = 16.0 / bw;
                 println!(
                     "| {order} | {}×{}×{} | {n} | {threads} | {:.1} | {:.1} | {:.1} | {h:.1} | {fd:.1} | {cv:.1} | {st:.0} | {:.0} % | {:.0} % |",
                     el[0],

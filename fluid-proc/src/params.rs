@@ -254,6 +254,11 @@ impl FluidParams {
         if let Initial::Perturbed { amplitude, .. } = self.initial {
             check::in_closed("initial.amplitude", amplitude, 0.0, 10.0)?;
         }
+        // Memory is ~300 B per unique node: cap the grid well above the paper's 15.7 M.
+        let nodes = (self.ex * self.order) as f64 * (self.ey * self.order) as f64 * (self.ez * self.order + 1) as f64;
+        if nodes > 5e8 {
+            return Err(ParamError::new("ex·ey·ez", format!("{} unique nodes", nodes), "at most 5e8 nodes (≈ 150 GB)"));
+        }
         // The box must have at least one unknown per direction for the FDM.
         if self.bottom == WallBc::NoSlip && self.top == WallBc::NoSlip && self.ez * self.order < 2 {
             return Err(ParamError::new("ez", self.ez, "ez·order >= 2 for two no-slip walls"));

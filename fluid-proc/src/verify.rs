@@ -1,29 +1,13 @@
 //! The `fluid-proc verify` suite: the quick verification cases of VALIDATION.md ("Fluid
-//! (SEM)"), each row measured vs reference with its tolerance. A row passes when
-//! |measured − reference| ≤ tolerance.
+//! (SEM)"), each row measured vs reference with its tolerance ([`schemas::verify::Row`]:
+//! a row passes when |measured − reference| ≤ tolerance).
 
 use crate::cases::{self, Flow2d, fitted_slope};
 use crate::error::FluidError;
 use crate::params::WallBc;
 use crate::reference::OS_GROWTH;
-use serde::Serialize;
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Row {
-    pub case: String,
-    pub quantity: String,
-    pub measured: f64,
-    pub reference: f64,
-    pub tolerance: f64,
-    pub pass: bool,
-}
-
-impl Row {
-    pub fn new(case: &str, quantity: impl Into<String>, measured: f64, reference: f64, tolerance: f64) -> Self {
-        let pass = (measured - reference).abs() <= tolerance;
-        Self { case: case.into(), quantity: quantity.into(), measured, reference, tolerance, pass }
-    }
-}
+pub use schemas::verify::Row;
 
 /// Progress callback: called with each row as it is measured.
 pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
