@@ -73,6 +73,16 @@ enum Cmd {
         #[arg(long, default_value = "runs/verify")]
         work: PathBuf,
     },
+    /// Bedload statistics of a run: flux and q* vs Wong & Parker / MPM, coarse graining and
+    /// time averaging of the scatter; CSV, SVG plots and analysis.json in --out.
+    Analyze {
+        recording: PathBuf,
+        #[arg(long, default_value = "runs/analysis")]
+        out: PathBuf,
+        /// Average from this simulated time (default: the second half of the run).
+        #[arg(long)]
+        from: Option<f64>,
+    },
     /// Write a recording's fields, feedback, bed statistics and particles as VTK files
     /// (`.vtr`, `.vtp`, one `.pvd` series per stream) for ParaView.
     Export {
@@ -178,6 +188,12 @@ pub fn main() -> ExitCode {
             let failed = rows.iter().filter(|r| !r.pass).count();
             anyhow::ensure!(failed == 0, "{failed} of {} verification rows failed", rows.len());
             eprintln!("all {} rows pass", rows.len());
+            Ok(())
+        })(),
+        Cmd::Analyze { recording, out, from } => (|| {
+            let a = crate::analyze::analyze(&recording, &out, from)?;
+            println!("{}", serde_json::to_string_pretty(&a)?);
+            println!("wrote flux.csv, coarse_graining.csv, time_averaging.csv and plots to {}", out.display());
             Ok(())
         })(),
         Cmd::Export { recording, vtk } => (|| {

@@ -1,6 +1,7 @@
 //! The bedload coupler: scene files, the solver processes and the handshake between them,
 //! MCAP recording and replay, and the analysis of recordings (DESIGN.md).
 
+pub mod analyze;
 pub mod cli;
 pub mod explain;
 pub mod export;
@@ -11,6 +12,7 @@ pub mod replay;
 pub mod roles;
 pub mod scene;
 pub mod supervise;
+pub mod svg;
 pub mod verify;
 pub mod vtk;
 

@@ -12,8 +12,8 @@ use schemas::solver::Role;
 use schemas::verify::Row;
 use std::path::Path;
 
-/// A small one-way DEM scene over a prescribed log-law flow (quick: ~200 particles).
-fn dem_scene(scheme: &str, preset: &str) -> String {
+/// A small one-way DEM scene over a prescribed log-law flow (quick: ~200 particles, 10 steps).
+pub fn dem_scene(scheme: &str, preset: &str) -> String {
     format!(
         r#"
 [run]

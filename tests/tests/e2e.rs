@@ -198,6 +198,54 @@ print(*g.GetDimensions(), repr(g.GetPointData().GetArray("u").GetTuple3(700)[0])
     assert_eq!(f[5].parse::<f64>().unwrap(), sample("particle/state")[2 * 500 + 7]);
 }
 
+#[test]
+fn dem_replay_swap_and_analysis() {
+    let dir = scratch("dem");
+    let scene = write(&dir, "scene.toml", &dem_scene(12, "EL3"));
+    let out = dir.join("out");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mcap = out.join("run.mcap");
+    // The DEM (particle-proc's core in the coupler's particle role) replays bit for bit …
+    let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "particle"]);
+    assert!(o.status.success() && text(&o).contains("identical"), "{}", text(&o));
+    // … and with lift switched off (EL3e) it diverges at the first coupled step.
+    let changed = write(&dir, "el3e.toml", &dem_scene(12, "EL3e"));
+    let o =
+        run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "particle", "--scene", changed.to_str().unwrap()]);
+    assert!(text(&o).contains("first divergence at step 1: particle/state"), "{}", text(&o));
+    // analyze: q* against an independent computation from the recorded bed statistics.
+    let an = dir.join("analysis");
+    let o = run_coupler(&["analyze", mcap.to_str().unwrap(), "--out", an.to_str().unwrap(), "--from", "0"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let a: serde_json::Value = serde_json::from_slice(&std::fs::read(an.join("analysis.json")).unwrap()).unwrap();
+    let script = r#"
+import sys, struct
+from mcap.reader import make_reader
+grid, qs = None, []
+with open(sys.argv[1], "rb") as f:
+    for _, ch, m in make_reader(f).iter_messages():
+        if ch.topic not in ("fluid/grid", "bed/stats"): continue
+        n = (len(m.data) - 32) // 8
+        v = struct.unpack_from("<%dd" % n, m.data, 32)
+        if ch.topic == "fluid/grid": grid = v
+        else: qs.append(v)
+nx, ny, nz = int(grid[0]), int(grid[1]), int(grid[2])
+off = 5 + nx + ny + nz
+wx, wy = grid[off:off + nx], grid[off + nx:off + nx + ny]
+lx, ly, m = grid[3], grid[4], nx * ny
+means = [sum(q[m + i + nx * j] * wx[i] * wy[j] for i in range(nx) for j in range(ny)) / (lx * ly) for q in qs]
+print(repr(sum(means) / len(means)))
+"#;
+    let mean_q: f64 = python_mcap(script, &[mcap.to_str().unwrap()]).trim().parse().unwrap();
+    let q_star = mean_q * 0.0914f64.sqrt() / 0.025;
+    let got = a["q_star"].as_f64().unwrap();
+    assert!((got - q_star).abs() <= 1e-12 * q_star.abs().max(1e-300), "q* {got} vs {q_star}");
+    for f in ["flux.csv", "coarse_graining.csv", "time_averaging.csv", "flux_vs_shields.svg", "coarse_graining.svg"] {
+        assert!(an.join(f).is_file(), "{f}");
+    }
+}
+
 /// The child of `parent` serving `role`, found through /proc.
 fn solver_pid(parent: u32, role: &str) -> Option<u32> {
     let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;

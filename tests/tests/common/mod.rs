@@ -84,6 +84,12 @@ n = 300
     )
 }
 
+/// A one-way DEM scene (a thin bed of ~200 particles) over a prescribed log-law flow: the
+/// one `coupler verify` uses.
+pub fn dem_scene(steps: u64, preset: &str) -> String {
+    coupler::verify::dem_scene("sequential", preset).replace("steps = 10\n", &format!("steps = {steps}\n"))
+}
+
 pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
