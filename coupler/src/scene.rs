@@ -187,10 +187,18 @@ impl Scene {
         Self::parse(&text, &path.display().to_string())
     }
 
-    /// The DEM parameters (`None` without a `[particles]` section).
+    /// The DEM parameters (`None` without a `[particles]` section), with the coupling mode
+    /// the scene resolved: `dry` without a fluid, else `two_way` or `one_way`.
     pub fn particles(&self) -> Option<ParticleParams> {
         let t = self.particles.as_ref()?;
-        Some(toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse"))
+        let mut p: ParticleParams = toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse");
+        p.model.coupling = match (self.has_fluid(), self.two_way()) {
+            (false, _) => "dry",
+            (true, true) => "two_way",
+            (true, false) => "one_way",
+        }
+        .to_string();
+        Some(p)
     }
 
     /// The one validation pass; resolves the coupling field set.
@@ -310,6 +318,20 @@ mod tests {
         let again = Scene::parse(&s.to_toml(), "effective").unwrap();
         assert_eq!(s, again);
         assert_eq!(s.hash(), again.hash());
+    }
+
+    #[test]
+    fn every_shipped_scene_validates() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                Scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 10, "only {n} scenes");
     }
 
     #[test]
