@@ -165,35 +165,43 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32) ->
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().filter(|a| !a.starts_with('-')).collect();
-    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
+    // arguments: [n] [anchor|bed] (both parts by default)
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
+    let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
     println!(
         "| case | threads | particle-steps/s | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for threads in [1, 2] {
-        report(
-            &format!("anchor fcc n={n} ({} particles), normal only", 4 * n * n * n),
-            threads,
-            &anchor(n, false, threads),
-        );
-        report(&format!("anchor fcc n={n}, with friction + rotation"), threads, &anchor(n, true, threads));
+    if only("anchor") {
+        for threads in [1, 2] {
+            report(
+                &format!("anchor fcc n={n} ({} particles), normal only", 4 * n * n * n),
+                threads,
+                &anchor(n, false, threads),
+            );
+            report(&format!("anchor fcc n={n}, with friction + rotation"), threads, &anchor(n, true, threads));
+        }
     }
-    let t0 = Instant::now();
-    let nbed = 20_000;
-    let cfg = bed_params(2, nbed).validate().unwrap();
-    let (bed, rep) = generate(&cfg).expect("bed");
-    eprintln!("bed of {} particles generated in {:.1} s ({} steps)", bed.len(), t0.elapsed().as_secs_f64(), rep.steps);
-    for threads in [1, 2] {
-        report(
-            &format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len()),
-            threads,
-            &bed_collisions(&bed, threads, 400),
+    if only("bed") {
+        let t0 = Instant::now();
+        let nbed = 20_000;
+        let cfg = bed_params(2, nbed).validate().unwrap();
+        let (bed, rep) = generate(&cfg).expect("bed");
+        eprintln!(
+            "bed of {} particles generated in {:.1} s ({} steps)",
+            bed.len(),
+            t0.elapsed().as_secs_f64(),
+            rep.steps
         );
-        report(
-            &format!("settled bed {} particles, EL3 all forces + interpolation + deposition (10 sub-steps)", bed.len()),
-            threads,
-            &bed_full(&bed, threads, 20, 10),
-        );
+        for threads in [1, 2] {
+            let name = format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len());
+            report(&name, threads, &bed_collisions(&bed, threads, 400));
+            let name = format!(
+                "settled bed {} particles, EL3 all forces + interpolation + deposition (10 sub-steps)",
+                bed.len()
+            );
+            report(&name, threads, &bed_full(&bed, threads, 20, 10));
+        }
     }
 }

@@ -53,7 +53,8 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Verify { json, quick } => {
             let suite = if quick { Suite::Quick } else { Suite::Full };
-            let rows = verify::run(suite, |name| eprintln!("running {name} ..."));
+            let report = verify::run(suite, |name| eprintln!("running {name} ..."));
+            let rows = report.rows;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
@@ -66,6 +67,12 @@ fn main() -> Result<()> {
                         "{:<44} {:<44} {:>14.6e} {:>14.6e} {:>10.3e} {}",
                         r.case, r.quantity, r.measured, r.reference, r.tolerance, r.pass
                     );
+                }
+            }
+            if !json {
+                println!("\nphi profile of the settled bed (slab centre z, phi):");
+                for (z, phi) in report.bed_profile.iter().filter(|(_, p)| *p > 0.0) {
+                    println!("{z:.5} {phi:.4}");
                 }
             }
             let failed = rows.iter().filter(|r| !r.pass).count();

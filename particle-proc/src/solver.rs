@@ -100,6 +100,8 @@ pub struct Dem {
     inertia: Vec<f64>,
     body: Vec<V3>,
     dynm: Vec<Dyn>,
+    /// Slip mobility n_contacts / m_t of each particle (0 when fixed), see [`Body`].
+    mobility: Vec<f64>,
     x_old: Vec<V3>,
     v_pred: Vec<V3>,
     w_pred: Vec<V3>,
@@ -120,6 +122,16 @@ impl std::fmt::Debug for Dem {
 }
 
 const CHUNK: usize = 256;
+
+/// n_contacts / m_t with the slip mass m_t = m/(1 + m r²/I) (m without rotation); 0 when fixed.
+#[inline]
+fn slip_mobility(n_contacts: u32, fixed: bool, rotation: bool, m: f64, inertia: f64, r: f64) -> f64 {
+    if fixed {
+        return 0.0;
+    }
+    let m_t = if rotation { m / (1.0 + m * r * r / inertia) } else { m };
+    n_contacts.max(1) as f64 / m_t
+}
 
 /// Stores the end-of-step forces of one particle and its accelerations a, α.
 #[allow(clippy::too_many_arguments)]
@@ -216,6 +228,7 @@ impl Dem {
             inertia,
             body,
             dynm: vec![Dyn::default(); n],
+            mobility: vec![0.0; n],
             x_old: particles.x.clone(),
             v_pred: particles.v.clone(),
             w_pred: particles.omega.clone(),
@@ -285,15 +298,7 @@ impl Dem {
     fn body_of(&self, k: usize, r: f64) -> Body {
         let p = &self.p;
         let (m, inertia) = (self.mass_phys[k], self.inertia[k]);
-        let m_t = if self.cfg.model.rotation { m / (1.0 + m * r * r / inertia) } else { m };
-        Body {
-            r,
-            m,
-            inertia,
-            v_start: p.v[k],
-            w_start: p.omega[k],
-            slip_mobility: if p.fixed[k] { 0.0 } else { self.dynm[k].n_contacts.max(1) as f64 / m_t },
-        }
+        Body { r, m, inertia, v_start: p.v[k], w_start: p.omega[k], slip_mobility: self.mobility[k] }
     }
 
     /// All contacts of particle `i` over the current step (walls included).
@@ -385,11 +390,13 @@ impl Dem {
             this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.normal_force_of(i)).collect());
         let rot = self.cfg.model.rotation;
         let (body, mass, inertia, fixed) = (&self.body, &self.mass, &self.inertia, &self.p.fixed);
-        let dynm = &mut self.dynm;
+        let (dynm, mobility) = (&mut self.dynm, &mut self.mobility);
+        let (mass_phys, d) = (&self.mass_phys, &self.p.d);
         self.pool.install(|| {
-            (dynm, cs).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (d, c))| {
+            (dynm, cs, mobility).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (dy, c, mob))| {
                 c.force = add(c.force, fnorm[i]);
-                store_forces(d, c, &hs[i], fixed[i], rot, body[i], mass[i], inertia[i]);
+                store_forces(dy, c, &hs[i], fixed[i], rot, body[i], mass[i], inertia[i]);
+                *mob = slip_mobility(c.n_contacts, fixed[i], rot, mass_phys[i], inertia[i], 0.5 * d[i]);
             })
         });
     }
@@ -696,6 +703,19 @@ impl Dem {
         }
         self.p = p;
         self.primed = primed;
+        let rot = self.cfg.model.rotation;
+        self.mobility = (0..self.p.len())
+            .map(|i| {
+                slip_mobility(
+                    self.dynm[i].n_contacts,
+                    self.p.fixed[i],
+                    rot,
+                    self.mass_phys[i],
+                    self.inertia[i],
+                    0.5 * self.p.d[i],
+                )
+            })
+            .collect();
         self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
         self.rebuild_if_needed();
         Ok(&rest[need..])

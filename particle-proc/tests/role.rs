@@ -47,29 +47,34 @@ fn setup(p: &ParticleParams, bed: &Particles) -> (ParticleRole, CouplingGrid) {
     (role, g)
 }
 
+fn small_bed(p: &ParticleParams) -> Particles {
+    particle_proc::bedgen::generate(&p.validate().unwrap()).unwrap().0
+}
+
+/// Coupling steps `steps` of length 10 Δt_p.
+fn run(r: &mut ParticleRole, fields: &NodeFields, steps: std::ops::Range<u64>) {
+    let dt = 10.0 * r.config().dt;
+    for s in steps {
+        r.advance(s, s as f64 * dt, dt, fields.as_ref()).unwrap();
+    }
+}
+
 #[test]
 fn checkpoint_restart_continues_bit_for_bit() {
     let p = small_scene(1);
-    let bed = particle_proc::bedgen::generate(&p.validate().unwrap()).unwrap().0;
+    let bed = small_bed(&p);
     let (mut a, g) = setup(&p, &bed);
     let fields = shear_fields(&g, a.inputs());
-    let dt = 10.0 * a.config().dt;
     let mut out_a = NodeFields::zeros(a.outputs(), g.n_nodes());
-    for s in 0..3 {
-        a.advance(s, s as f64 * dt, dt, fields.as_ref()).unwrap();
-    }
+    run(&mut a, &fields, 0..3);
     let ck = a.checkpoint();
-    for s in 3..6 {
-        a.advance(s, s as f64 * dt, dt, fields.as_ref()).unwrap();
-    }
+    run(&mut a, &fields, 3..6);
     a.publish(out_a.as_mut()).unwrap();
     // a fresh role (other initial velocities would not matter: restore replaces the state)
     let (mut b, _) = setup(&p, &bed);
     b.restore(&ck).unwrap();
     let mut out_b = NodeFields::zeros(b.outputs(), g.n_nodes());
-    for s in 3..6 {
-        b.advance(s, s as f64 * dt, dt, fields.as_ref()).unwrap();
-    }
+    run(&mut b, &fields, 3..6);
     b.publish(out_b.as_mut()).unwrap();
     let bits = |v: Vec<f64>| v.into_iter().map(f64::to_bits).collect::<Vec<_>>();
     assert_eq!(bits(a.positions()), bits(b.positions()));
@@ -82,13 +87,10 @@ fn checkpoint_restart_continues_bit_for_bit() {
 #[test]
 fn bed_stats_are_on_the_xy_nodes_and_flux_integrates_to_the_momentum() {
     let p = small_scene(1);
-    let bed = particle_proc::bedgen::generate(&p.validate().unwrap()).unwrap().0;
+    let bed = small_bed(&p);
     let (mut r, g) = setup(&p, &bed);
     let fields = shear_fields(&g, r.inputs());
-    let dt = 10.0 * r.config().dt;
-    for s in 0..3 {
-        r.advance(s, s as f64 * dt, dt, fields.as_ref()).unwrap();
-    }
+    run(&mut r, &fields, 0..3);
     let st = r.bed_stats().unwrap();
     assert_eq!(st.zb.len(), g.nx() * g.ny());
     // the bed surface (φ = 0.1) lies inside the particle column

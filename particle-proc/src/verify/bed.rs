@@ -2,7 +2,7 @@
 //! layer, the φ profile.
 
 use super::Row;
-use crate::bedgen::{generate, interior_packing};
+use crate::bedgen::{Rng, generate, hex_layer, interior_packing};
 use crate::params::{ParticleParams, volume};
 
 /// Parameters of a bed of `n` particles about 12 d_p deep in a square box.
@@ -26,20 +26,21 @@ pub fn bed_rows_with_profile(n: usize) -> (Vec<Row>, Vec<(f64, f64)>) {
     let h = 0.25 * cfg.d_p;
     let profile = prof.iter().enumerate().map(|(k, v)| ((k as f64 + 0.5) * h, *v)).collect();
     let n_fixed = bed.fixed.iter().filter(|f| **f).count();
-    // the fixed layer sits at z = d/2 (+ lift ≤ d): its particles never moved
-    let max_fixed_z = (0..bed.len()).filter(|i| bed.fixed[*i]).map(|i| bed.x[i][2]).fold(0.0, f64::max);
+    // the fixed layer is the hexagonal layer as generated (same seed): it never moved
+    let layer = hex_layer(&cfg, &mut Rng::new(cfg.seed));
+    let moved = (0..layer.len()).filter(|&i| !bed.fixed[i] || bed.x[i] != layer.x[i]).count();
     let rows = vec![
         Row::at_least(format!("bed_n{n}"), "particles", bed.len() as f64, 20_000f64.min(n as f64)),
         // 0.55–0.64: random (loose to close) packing of frictional spheres (the range)
         Row::new(format!("bed_n{n}_packing"), "interior phi", phi, 0.595, 0.045),
+        Row::new(format!("bed_n{n}_fixed_layer"), "fixed particles moved or freed", moved as f64, 0.0, 0.0),
         Row::new(
             format!("bed_n{n}_fixed_layer"),
-            "max z of fixed particles / d_p",
-            max_fixed_z / cfg.d_p,
-            1.0,
-            0.5 + 1e-12,
+            "fixed particles (hexagonal layer)",
+            n_fixed as f64,
+            layer.len() as f64,
+            0.0,
         ),
-        Row::at_least(format!("bed_n{n}_fixed_layer"), "fixed particles", n_fixed as f64, 1.0),
         Row::new(
             format!("bed_n{n}_at_rest"),
             "rms speed / Stokes settling speed",

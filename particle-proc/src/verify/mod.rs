@@ -81,8 +81,15 @@ pub enum Suite {
     Quick,
 }
 
+/// The suite's output: the rows, and the φ profile of the settled bed (slab centre z, φ).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    pub rows: Vec<Row>,
+    pub bed_profile: Vec<(f64, f64)>,
+}
+
 /// Runs the suite; `progress` receives each case's name before it runs.
-pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Vec<Row> {
+pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Report {
     let mut rows = Vec::new();
     let mut case = |name: &str, f: &dyn Fn() -> Vec<Row>| {
         progress(name);
@@ -95,6 +102,8 @@ pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Vec<Row> {
     case("interpolation", &coupling::interpolation_rows);
     case("deposition", &coupling::deposition_rows);
     case("threads", &threads::thread_rows);
-    case("bed", &|| bed::bed_rows(if suite == Suite::Full { 20_000 } else { 3_000 }));
-    rows
+    progress("bed");
+    let (bed_rows, bed_profile) = bed::bed_rows_with_profile(if suite == Suite::Full { 20_000 } else { 3_000 });
+    rows.extend(bed_rows);
+    Report { rows, bed_profile }
 }
