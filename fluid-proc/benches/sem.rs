@@ -149,7 +149,9 @@ impl FluidSolverFdm {
 /// 3/2 dealiasing, constant bulk velocity, Re_b = 2800.
 fn anchor() {
     println!("\n## Nek5000 anchor case (384 elements, N = 7, BDF3, dealiased, dt = 0.01)\n");
-    println!("| threads | s/step | µs per point per step (196 608 points) | Nek5000 µs | ratio Nek/ours |");
+    println!(
+        "| threads | s/step mean / median / best of 20 | µs per point per step (median, 196 608 points) | Nek5000 µs | ratio Nek/ours |"
+    );
     println!("|---|---|---|---|---|");
     for (threads, nek) in [(1, 1.34), (2, 0.67)] {
         let cfg = channel(7, [8, 8, 6], threads, true).validate().unwrap();
@@ -157,15 +159,37 @@ fn anchor() {
         for _ in 0..5 {
             s.advance(0.01, None).unwrap();
         }
-        let steps = 20;
-        let t = Instant::now();
-        for _ in 0..steps {
-            s.advance(0.01, None).unwrap();
-        }
-        let per_step = t.elapsed().as_secs_f64() / steps as f64;
-        let us = per_step / 196_608.0 * 1e6;
-        println!("| {threads} | {per_step:.4} | {us:.3} | {nek} | {:.2} |", nek / us);
+        let mut times: Vec<f64> = (0..20)
+            .map(|_| {
+                let t = Instant::now();
+                s.advance(0.01, None).unwrap();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        let mean = times.iter().sum::<f64>() / times.len() as f64;
+        times.sort_by(f64::total_cmp);
+        let (median, best) = (times[times.len() / 2], times[0]);
+        let us = median / 196_608.0 * 1e6;
+        println!("| {threads} | {mean:.4} / {median:.4} / {best:.4} | {us:.3} | {nek} | {:.2} |", nek / us);
     }
+    // the comparison solver: Jacobi-PCG for pressure and velocity, relative tolerance 1e-8
+    let p = FluidParams {
+        solver: fluid_proc::params::SolverKind::Pcg,
+        pcg_tol: 1e-8,
+        pcg_max_iter: 5000,
+        ..channel(7, [8, 8, 6], 1, true)
+    };
+    let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+    s.advance(0.01, None).unwrap();
+    let t = Instant::now();
+    let st = s.advance(0.01, None).unwrap();
+    println!(
+        "\nJacobi-PCG instead of FDM (1 thread, tol 1e-8): {:.2} s/step, pressure {} iterations (residual {:.1e}), velocity ≤ {} iterations",
+        t.elapsed().as_secs_f64(),
+        st.pressure.iterations,
+        st.pressure.residual,
+        st.velocity_iterations
+    );
 }
 
 /// The paper's mesh: 30 × 30 × 13 elements, N = 11 (≈ 20.2 M points counted per element).

@@ -16,13 +16,18 @@ fn max_err(a: &Vec3, b: &Vec3, comps: usize) -> f64 {
     (0..comps).map(|c| a[c].iter().zip(&b[c]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)).fold(0.0, f64::max)
 }
 
-/// Least-squares slope of log(err) against log(h).
+/// Least-squares slope of log(err) against log(h): the order of convergence.
 pub fn fitted_slope(h: &[f64], err: &[f64]) -> f64 {
     let x: Vec<f64> = h.iter().map(|v| v.ln()).collect();
     let y: Vec<f64> = err.iter().map(|v| v.ln()).collect();
+    linear_slope(&x, &y)
+}
+
+/// Least-squares slope of y against x.
+pub fn linear_slope(x: &[f64], y: &[f64]) -> f64 {
     let n = x.len() as f64;
     let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let sxy: f64 = x.iter().zip(&y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
     let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
     sxy / sxx
 }

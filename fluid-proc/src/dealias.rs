@@ -155,10 +155,10 @@ mod tests {
     use super::*;
     use crate::mesh::geometric_bounds;
 
-    /// For a velocity that is a polynomial of degree ≤ N in each element, the dealiased
-    /// term equals the L2 projection of the exact −(u·∇)u; for a low-degree field whose
-    /// product stays of degree ≤ N it equals the nodal value: u = (z, x z, 1) (degree 2),
-    /// −(u·∇)u = (−1, −(z² + x), 0)·... checked at N = 6 to 1e-12.
+    /// The over-integrated term is W⁻¹ times the exact Galerkin projection; when the
+    /// product −(u·∇)u is itself a polynomial of degree ≤ N per element it therefore equals
+    /// the nodal values: u = (z², 1 − z, z − z²) (degree 2, products of degree 3 ≤ N = 6),
+    /// on stretched z elements; 1e-12 (round-off).
     #[test]
     fn over_integration_is_exact_for_resolved_products() {
         let mesh = BoxMesh::new(6, 2.0, 1.0, 1, 1, geometric_bounds(0.0, 1.0, 2, 1.3));

@@ -103,7 +103,13 @@ pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
             let modes: Vec<(f64, f64, f64, f64, f64)> = (1..=3)
                 .flat_map(|a| (1..=3).map(move |b| (a as f64, b as f64)))
                 .map(|(a, b)| {
-                    (a * two_pi_x, b * two_pi_y, rng.next_f64() * 6.283, rng.next_f64() * 6.283, rng.next_f64() - 0.5)
+                    (
+                        a * two_pi_x,
+                        b * two_pi_y,
+                        rng.next_f64() * std::f64::consts::TAU,
+                        rng.next_f64() * std::f64::consts::TAU,
+                        rng.next_f64() - 0.5,
+                    )
                 })
                 .collect();
             let amp = amplitude * u_ref;

@@ -1,6 +1,9 @@
 //! bedload's spectral-element fluid solver: the volume-filtered Navier–Stokes equations
 //! (eqs. 42–43 of Guan et al. 2021; PHYSICS.md, "Fluid") on a box periodic in x and y.
 
+// Index loops over nodes, components and elements read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod bdf;
 pub mod bed;
 pub mod cases;

@@ -40,9 +40,9 @@ enum Command {
     Channel {
         #[arg(long, value_enum, default_value = "closed")]
         kind: ChannelKind,
-        #[arg(long, default_value_t = 6.283185307179586)]
+        #[arg(long, default_value_t = std::f64::consts::TAU)]
         lx: f64,
-        #[arg(long, default_value_t = 3.141592653589793)]
+        #[arg(long, default_value_t = std::f64::consts::PI)]
         ly: f64,
         #[arg(long, default_value_t = 8)]
         ex: usize,
@@ -232,7 +232,7 @@ fn write_outputs(
     let cfg = &s.cfg;
     let l = [cfg.params.lx, cfg.params.ly];
     std::fs::write(out.join(format!("channel_{name}_history.csv")), history)?;
-    let pr = stats.profiles(&s);
+    let pr = stats.profiles(s);
     let ut = pr.tau_w.sqrt();
     let nz = pr.z.len();
     // wall units from the bed (closed: the lower half, averaged with the mirrored upper half)

@@ -142,11 +142,6 @@ impl BoxMesh {
         self.dims().iter().product()
     }
 
-    /// Points counted per element, E·(N+1)³ (the Nek5000 convention for "points").
-    pub fn element_points(&self) -> usize {
-        self.axes.iter().map(|a| a.n_el).product::<usize>() * (self.gll.order + 1).pow(3)
-    }
-
     /// 3-D quadrature weight of node `(i, j, k)`.
     #[inline]
     pub fn weight(&self, i: usize, j: usize, k: usize) -> f64 {

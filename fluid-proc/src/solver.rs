@@ -11,6 +11,7 @@
 //!    Neumann condition n·∇p = n·R built in (n·u^{n+1} = 0 on both walls):
 //!    (∇q, ∇p) = (∇q, R) + c_0 (q, Q).
 //! 3. Velocity: (c_0 W + ν K) u^{n+1} = W (F* + H − ∇p), with the wall conditions.
+//!
 //! Q uses Dφ_f/Dt = Σ c_j φ_f^{n+1−j} + u*·∇φ_f^{n+1} (the BDF formula of the issue).
 
 use crate::bdf::{bdf, ext};
@@ -274,7 +275,7 @@ impl FluidSolver {
             self.check_coupling(c)?;
         }
         let (cfl, node) = self.cfl(dt);
-        if !(cfl <= self.cfg.params.cfl_max) {
+        if cfl.is_nan() || cfl > self.cfg.params.cfl_max {
             return Err(FluidError::Cfl { step: self.state.step + 1, cfl, limit: self.cfg.params.cfl_max, node });
         }
         let pool = self.pool.clone();

@@ -2,7 +2,7 @@
 //! (SEM)"), each row measured vs reference with its tolerance ([`schemas::verify::Row`]:
 //! a row passes when |measured − reference| ≤ tolerance).
 
-use crate::cases::{self, Flow2d, fitted_slope};
+use crate::cases::{self, Flow2d, fitted_slope, linear_slope};
 use crate::error::FluidError;
 use crate::params::WallBc;
 use crate::reference::OS_GROWTH;
@@ -40,7 +40,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
             .collect::<Result<_, _>>()?;
         let ns: Vec<f64> = orders.iter().map(|&n| n as f64).collect();
         let lg: Vec<f64> = errs.iter().map(|e| e.log10()).collect();
-        let rate = -fitted_slope_lin(&ns, &lg);
+        let rate = -linear_slope(&ns, &lg);
         let (n_fine, e_fine) = (*orders.last().expect("non-empty"), *errs.last().expect("non-empty"));
         push(
             Row::new(case, format!("max velocity error, N={n_fine}, {el}x{el} elements"), e_fine, 0.0, fine_tol),
@@ -95,11 +95,4 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     push(Row::new("divergence_phi", "max |div u + (1/phi_f) Dphi_f/Dt| / max |Q|, N=12", div, 0.0, 1e-5), &mut rows);
     push(Row::new("divergence_phi", "max |u - u_exact| / max |u_exact|, N=12", uerr, 0.0, 1e-6), &mut rows);
     Ok(rows)
-}
-
-/// Least-squares slope of y against x.
-fn fitted_slope_lin(x: &[f64], y: &[f64]) -> f64 {
-    let ex: Vec<f64> = x.iter().map(|v| v.exp()).collect();
-    let ey: Vec<f64> = y.iter().map(|v| v.exp()).collect();
-    fitted_slope(&ex, &ey)
 }
