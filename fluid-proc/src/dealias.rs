@@ -20,9 +20,9 @@ pub struct Dealias {
     j: Vec<f64>,
     /// Its transpose, (N+1) × M.
     jt: Vec<f64>,
-    /// The GLL derivative matrix and its transpose.
-    d: Vec<f64>,
-    dt: Vec<f64>,
+    /// J D̂: the derivative evaluated at the GL points, M × (N+1), and its transpose.
+    jd: Vec<f64>,
+    jdt: Vec<f64>,
     /// GL weights.
     wf: Vec<f64>,
 }
@@ -77,9 +77,10 @@ impl Dealias {
         let (xf, wf) = gauss_legendre(m);
         let j = interpolation_matrix(&mesh.gll.nodes, &xf);
         let jt = transpose(&j, m, np);
-        let d = mesh.gll.d.clone();
-        let dt = transpose(&d, np, np);
-        Self { m, j, jt, d, dt, wf }
+        let jd: Vec<f64> =
+            (0..m * np).map(|q| (0..np).map(|c| j[(q / np) * np + c] * mesh.gll.d[c * np + q % np]).sum()).collect();
+        let jdt = transpose(&jd, m, np);
+        Self { m, j, jt, jd, jdt, wf }
     }
 
     /// N(u) = −(u·∇)u, over-integrated.
@@ -106,18 +107,29 @@ impl Dealias {
                     let scale = [2.0 / ax[0].h(e0), 2.0 / ax[1].h(e1), 2.0 / ax[2].h(e2)];
                     let jac = ax[0].h(e0) * ax[1].h(e1) * ax[2].h(e2) / 8.0;
                     let (mut t1, mut t2) = (vec![0.0; m * m * np], vec![0.0; m * m * np]);
-                    let (mut loc, mut dl) = (vec![0.0; np3], vec![0.0; np3]);
+                    let mut loc = vec![0.0; np3];
+                    let (mut a0, mut b0) = (vec![0.0; m * np * np], vec![0.0; m * np * np]);
+                    let (mut a1, mut b1, mut c1) =
+                        (vec![0.0; m * m * np], vec![0.0; m * m * np], vec![0.0; m * m * np]);
                     let mut uf = vec![vec![0.0; m3]; 3];
                     let mut gf = vec![vec![0.0; m3]; 9];
+                    let (j, jt, jd, jdt) = (&self.j[..], &self.jt[..], &self.jd[..], &self.jdt[..]);
                     for c in 0..3 {
                         for q in 0..np3 {
                             loc[q] = u[c][node(el, q % np, (q / np) % np, q / (np * np))];
                         }
-                        tensor3(&self.j, &self.jt, m, np, &loc, &mut t1, &mut t2, &mut uf[c]);
+                        // shared partial interpolations: J or JD along x, then y, then z
+                        along(j, jt, m, [np, np, np], 0, &loc, &mut a0);
+                        along(jd, jdt, m, [np, np, np], 0, &loc, &mut b0);
+                        along(j, jt, m, [m, np, np], 1, &a0, &mut a1);
+                        along(jd, jdt, m, [m, np, np], 1, &a0, &mut c1);
+                        along(j, jt, m, [m, np, np], 1, &b0, &mut b1);
+                        along(j, jt, m, [m, m, np], 2, &a1, &mut uf[c]);
+                        along(jd, jdt, m, [m, m, np], 2, &a1, &mut gf[3 * c + 2]);
+                        along(j, jt, m, [m, m, np], 2, &c1, &mut gf[3 * c + 1]);
+                        along(j, jt, m, [m, m, np], 2, &b1, &mut gf[3 * c]);
                         for d in 0..3 {
-                            along(&self.d, &self.dt, np, [np, np, np], d, &loc, &mut dl);
-                            dl.iter_mut().for_each(|v| *v *= scale[d]);
-                            tensor3(&self.j, &self.jt, m, np, &dl, &mut t1, &mut t2, &mut gf[3 * c + d]);
+                            gf[3 * c + d].iter_mut().for_each(|v| *v *= scale[d]);
                         }
                     }
                     let mut out = vec![0.0; 3 * np3];
