@@ -178,17 +178,29 @@ impl FluidSolver {
     /// CFL number dt Σ_d |u_d|/Δx_d, maximised over the nodes, and where.
     pub fn cfl(&self, dt: f64) -> (f64, usize) {
         let [nx, ny, _] = self.ops.mesh.dims();
-        let s = &self.ops.mesh.axes;
+        let inv = |d: usize| self.ops.mesh.axes[d].spacing.iter().map(|h| 1.0 / h).collect::<Vec<f64>>();
+        let (ix, iy, iz) = (inv(0), inv(1), inv(2));
         let u = &self.state.u;
-        let (mut best, mut at) = (0.0, 0);
-        for p in 0..self.n() {
-            let (i, j, k) = (p % nx, (p / nx) % ny, p / (nx * ny));
-            let c = u[0][p].abs() / s[0].spacing[i] + u[1][p].abs() / s[1].spacing[j] + u[2][p].abs() / s[2].spacing[k];
-            if c > best {
-                best = c;
-                at = p;
-            }
-        }
+        // per z plane: (max, node), then the planes in order (deterministic)
+        let planes: Vec<(f64, usize)> = (0..self.n() / (nx * ny))
+            .into_par_iter()
+            .map(|k| {
+                let (mut best, mut at) = (0.0, k * nx * ny);
+                for j in 0..ny {
+                    let row = nx * (j + ny * k);
+                    for i in 0..nx {
+                        let p = row + i;
+                        let c = u[0][p].abs() * ix[i] + u[1][p].abs() * iy[j] + u[2][p].abs() * iz[k];
+                        if c > best || c.is_nan() {
+                            best = c;
+                            at = p;
+                        }
+                    }
+                }
+                (best, at)
+            })
+            .collect();
+        let (best, at) = planes.into_iter().fold((0.0, 0), |acc, x| if x.0 > acc.0 || x.0.is_nan() { x } else { acc });
         (best * dt, at)
     }
 
