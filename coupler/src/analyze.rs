@@ -303,8 +303,9 @@ mod tests {
         let full = coarse_grain(&g, &f, 1.0, 1.0);
         let m = area_mean(&g, &f);
         assert!(full.iter().all(|v| (v - m).abs() < 1e-12 * m), "{full:?} vs {m}");
-        // One-node boxes change nothing.
-        assert_eq!(coarse_grain(&g, &f, 1e-6, 1e-6), f);
+        // One-node boxes change nothing (w f / w: round-off only).
+        let same = coarse_grain(&g, &f, 1e-6, 1e-6);
+        assert!(same.iter().zip(&f).all(|(a, b)| (a - b).abs() <= 1e-15 * b.abs()), "{same:?}");
     }
 
     #[test]
