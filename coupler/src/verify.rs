@@ -129,7 +129,7 @@ pub fn run(which: Suites, quick: bool, work: &Path, mut progress: impl FnMut(&st
     let suite = if quick { particle_proc::verify::Suite::Quick } else { particle_proc::verify::Suite::Full };
     if on(Suites::Particle) {
         progress("particle solver (DEM)");
-        rows.extend(particle_proc::verify::run(suite, |name| progress(name)).into_iter().map(|r| Row {
+        rows.extend(particle_proc::verify::run(suite, |name| progress(name)).rows.into_iter().map(|r| Row {
             case: r.case,
             quantity: r.quantity,
             measured: r.measured,
