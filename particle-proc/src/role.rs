@@ -260,7 +260,7 @@ impl CoupledSolver for ParticleRole {
         ]))
     }
 
-    fn publish(&mut self, mut out: FieldsMut<'_>) -> Result<(), SolverError> {
+    fn publish(&mut self, out: FieldsMut<'_>) -> Result<(), SolverError> {
         let mask = self.outputs();
         if mask.is_empty() {
             return Ok(());
@@ -276,13 +276,20 @@ impl CoupledSolver for ParticleRole {
                 format!("publish needs {mask:?} on {n} nodes, got {:?} on {}", out.mask, out.n_nodes),
             ));
         }
-        self.update_phi();
-        out.field_mut(Field::VolumeFraction).unwrap().copy_from_slice(&self.phi);
+        // φ and f_pf in one pass: they are adjacent in bit order, so their 4 components are
+        // contiguous in the payload
         let st = self.stencils();
-        let vals: Vec<f64> = self.feedback.iter().flat_map(|f| f.map(|c| -c)).collect();
+        let p = &self.dem.p;
+        let vals: Vec<f64> = (0..p.len())
+            .flat_map(|i| [volume(p.d[i]), -self.feedback[i][0], -self.feedback[i][1], -self.feedback[i][2]])
+            .collect();
         let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
-        let f = out.field_mut(Field::FeedbackForce).unwrap();
-        self.dem.install(|| dep.deposit(g, &st, &vals, 3, f));
+        let at = out.mask.offset(Field::VolumeFraction).unwrap() * n;
+        let block = &mut out.data[at..at + 4 * n];
+        self.dem.install(|| dep.deposit(g, &st, &vals, 4, block));
+        self.phi.clear();
+        self.phi.extend_from_slice(&block[..n]);
+        self.phi_valid = true;
         Ok(())
     }
 
