@@ -144,7 +144,7 @@ impl FluidSolver {
             phi_hist: vec![],
             g_eff,
         };
-        Ok(Self {
+        let mut s = Self {
             cfg,
             ops,
             fdm_p,
@@ -158,7 +158,31 @@ impl FluidSolver {
             state,
             flow_green: None,
             last: StepStats::default(),
-        })
+        };
+        s.state.p = s.install(|| s.instantaneous_pressure());
+        Ok(s)
+    }
+
+    /// The pressure of the current velocity without time history (for the initial state):
+    /// (∇q, ∇p) = (∇q, N(u) + G − ν∇×∇×u), the divergence of the momentum equation with
+    /// ∂(∇·u)/∂t = 0 and its normal component on the walls.
+    fn instantaneous_pressure(&self) -> Vec<f64> {
+        let n = self.n();
+        let mut r = self.convective(&self.state.u);
+        let mut tmp = vec![0.0; n];
+        let mut om = zeros3(n);
+        self.ops.curl(&self.state.u, &mut om, &mut tmp);
+        let mut cc = zeros3(n);
+        self.ops.curl(&om, &mut cc, &mut tmp);
+        for d in 0..3 {
+            let g = self.state.g_eff[d];
+            r[d].par_iter_mut().zip(cc[d].par_iter()).for_each(|(r, c)| *r += g - self.cfg.nu * c);
+        }
+        let mut rhs = vec![0.0; n];
+        self.ops.weak_div(&r, &mut rhs, &mut tmp);
+        let mut p = vec![0.0; n];
+        self.helmholtz_solve([false, false], &mut rhs, 0.0, 1.0, &mut p, &mut tmp);
+        p
     }
 
     pub fn n(&self) -> usize {
@@ -510,6 +534,7 @@ impl FluidSolver {
         self.state.conv_hist = self.install(|| self.state.u_hist.iter().map(|f| self.convective(f)).collect());
         self.state.t = t[0];
         self.state.t_hist = t[1..].to_vec();
+        self.state.p = self.install(|| self.instantaneous_pressure());
         Ok(())
     }
 
@@ -562,8 +587,8 @@ impl FluidSolver {
         w
     }
 
-    /// Du/Dt = ∂u/∂t + (u·∇)u at t_n, ∂u/∂t by the BDF formula on the stored history
-    /// (zero before the first step).
+    /// Du/Dt = ∂u/∂t + (u·∇)u at t_n, ∂u/∂t by the BDF formula on the stored history;
+    /// before the first step, from the momentum equation: Du/Dt = G − ∇p − ν∇×∇×u.
     pub fn material_acceleration(&self) -> Vec3 {
         self.install(|| {
             let st = &self.state;
@@ -572,7 +597,17 @@ impl FluidSolver {
                 v.par_iter_mut().for_each(|x| *x = -*x);
             }
             let k = self.cfg.params.bdf_order.min(st.u_hist.len());
-            if k > 0 {
+            if k == 0 {
+                let n = self.n();
+                let (mut om, mut cc, mut gp, mut tmp) = (zeros3(n), zeros3(n), zeros3(n), vec![0.0; n]);
+                self.ops.curl(&st.u, &mut om, &mut tmp);
+                self.ops.curl(&om, &mut cc, &mut tmp);
+                self.ops.grad(&st.p, &mut gp);
+                for d in 0..3 {
+                    let g = st.g_eff[d];
+                    a[d] = (0..n).map(|q| g - gp[d][q] - self.cfg.nu * cc[d][q]).collect();
+                }
+            } else {
                 let mut tau = vec![st.t];
                 tau.extend_from_slice(&st.t_hist[..k]);
                 let c = bdf(&tau);

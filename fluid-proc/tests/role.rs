@@ -188,3 +188,64 @@ fn pcg_and_fdm_steps_agree() {
         assert!(d < 1e-9 * umax, "component {c}: {d}");
     }
 }
+
+/// The published fields of Taylor–Green (exact: p = −¼(cos 2x + cos 2y)F², ω_z = 2 cos x
+/// cos y F, Du/Dt = −2νu − ∇p) at step 0 (momentum form) and after 5 steps (BDF form);
+/// tolerance 1e-6 of the O(1) fields (spatial error at N = 12 on 2×2 elements is ~1e-9;
+/// the BDF3 derivative error at Δt = 1e-3 ~1e-8).
+#[test]
+fn published_fields_match_taylor_green() {
+    use std::f64::consts::PI;
+    let p = FluidParams {
+        re_tau: 20.0,
+        lx: 2.0 * PI,
+        ly: 2.0 * PI,
+        ex: 2,
+        ey: 2,
+        ez: 1,
+        order: 12,
+        bottom: WallBc::FreeSlip,
+        top: WallBc::FreeSlip,
+        forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        initial: Initial::Rest,
+        dealias: false,
+        ..small(1)
+    };
+    let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+    let m = s.ops.mesh.clone();
+    let nu = 0.05;
+    let f = |t: f64| (-2.0 * nu * t).exp();
+    let u = |t: f64| {
+        [
+            m.sample(|x, y, _| -x.cos() * y.sin() * f(t)),
+            m.sample(|x, y, _| x.sin() * y.cos() * f(t)),
+            vec![0.0; m.n_nodes()],
+        ]
+    };
+    s.set_history(&[0.0], vec![u(0.0)]).unwrap();
+    let check = |s: &FluidSolver, t: f64| {
+        let max = |a: &[f64], e: &[f64]| a.iter().zip(e).map(|(a, e)| (a - e).abs()).fold(0.0, f64::max);
+        let gp = s.pressure_gradient();
+        let f2 = f(t) * f(t);
+        let gpx = m.sample(|x, _, _| 0.5 * (2.0 * x).sin() * f2);
+        let gpy = m.sample(|_, y, _| 0.5 * (2.0 * y).sin() * f2);
+        assert!(max(&gp[0], &gpx) < 1e-6 && max(&gp[1], &gpy) < 1e-6, "grad p at t = {t}");
+        let w = s.vorticity();
+        assert!(max(&w[2], &m.sample(|x, y, _| 2.0 * x.cos() * y.cos() * f(t))) < 1e-6, "vorticity at t = {t}");
+        let a = s.material_acceleration();
+        let uu = u(t);
+        let ax: Vec<f64> = (0..m.n_nodes()).map(|q| -2.0 * nu * uu[0][q] - gpx[q]).collect();
+        let ay: Vec<f64> = (0..m.n_nodes()).map(|q| -2.0 * nu * uu[1][q] - gpy[q]).collect();
+        assert!(
+            max(&a[0], &ax) < 1e-6 && max(&a[1], &ay) < 1e-6,
+            "Du/Dt at t = {t}: {} {}",
+            max(&a[0], &ax),
+            max(&a[1], &ay)
+        );
+    };
+    check(&s, 0.0);
+    for _ in 0..5 {
+        s.advance(1e-3, None).unwrap();
+    }
+    check(&s, s.state.t);
+}
