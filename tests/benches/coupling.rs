@@ -80,5 +80,36 @@ fn main() {
         ms(&norec, "wall"),
         100.0 * (ms(&rec, "wall") / ms(&norec, "wall") - 1.0)
     );
+
+    // Real solvers on both sides (SEM fluid, DEM bed, one-way so that both schemes are the
+    // same computation): the parallel scheme's speed-up and the thread split on 2 cores.
+    println!("\n| SEM + DEM (one-way), scheme | threads fluid/particle | ms/step | fluid | particle | coupling |");
+    println!("|---|---|---|---|---|---|");
+    let mut seq1 = 0.0;
+    for (scheme, tf, tp) in [("sequential", 1, 1), ("sequential", 2, 2), ("parallel", 1, 1), ("parallel", 2, 2)] {
+        let s = run(&dir, &format!("sem-dem-{scheme}-{tf}"), &sem_dem(scheme, tf, tp));
+        if scheme == "sequential" && tf == 1 {
+            seq1 = ms(&s, "wall");
+        }
+        println!(
+            "| {scheme} | {tf}/{tp} | {:.3} | {:.3} | {:.3} | {:.3} | (speed-up vs sequential 1/1: {:.2}×)",
+            ms(&s, "wall"),
+            ms(&s, "fluid"),
+            ms(&s, "particle"),
+            ms(&s, "coupling"),
+            seq1 / ms(&s, "wall")
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A one-way SEM + DEM scene (a 0.5 × 0.25 box, 5 200 grid points, ~900 particles).
+fn sem_dem(scheme: &str, threads_fluid: usize, threads_particle: usize) -> String {
+    format!(
+        "[run]\nsteps = 60\ndt = 1e-4\nscheme = \"{scheme}\"\n\
+         [fluid]\nlx = 0.5\nly = 0.25\nz1 = 1.1\nex = 4\ney = 2\nez = 5\norder = 5\nz_stretch = 1.3\nthreads = {threads_fluid}\n\
+         [fluid.initial]\nkind = \"perturbed\"\nbase = \"reichardt\"\namplitude = 0.1\nseed = 1\n\
+         [particles]\nthreads = {threads_particle}\n[particles.model]\npreset = \"EL3\"\ncoupling = \"one_way\"\n\
+         [particles.bed]\nlx = 0.5\nly = 0.25\nlz = 1.1\ndepth = 0.1\n"
+    )
 }
