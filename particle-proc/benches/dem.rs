@@ -136,8 +136,9 @@ fn bed_collisions(bed: &Particles, threads: usize, steps: usize) -> Split {
     split_of(&dem, wall, (dem.p.n_mobile() * steps) as f64, 0.0)
 }
 
-fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32) -> Split {
+fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, two_step: bool) -> Split {
     let mut p = bed_params(threads, bed.len());
+    p.deposition.method = if two_step { "two_step" } else { "direct" }.into();
     p.time.substeps = substeps;
     let mut role = ParticleRole::new(p.validate().unwrap(), bed.clone()).unwrap();
     let dom = role.config().domain;
@@ -195,13 +196,14 @@ fn main() {
             rep.steps
         );
         for threads in [1, 2] {
-            let name = format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len());
-            report(&name, threads, &bed_collisions(&bed, threads, 400));
-            let name = format!(
-                "settled bed {} particles, EL3 all forces + interpolation + deposition (10 sub-steps)",
-                bed.len()
-            );
-            report(&name, threads, &bed_full(&bed, threads, 20, 10));
+            for two_step in [false, true] {
+                let how = if two_step { "two-step" } else { "direct" };
+                let name = format!(
+                    "settled bed {} particles, EL3 all forces + interpolation + {how} deposition (10 sub-steps)",
+                    bed.len()
+                );
+                report(&name, threads, &bed_full(&bed, threads, 20, 10, two_step));
+            }
         }
     }
 }

@@ -209,3 +209,95 @@ impl Depositor {
         out
     }
 }
+
+/// The two-step form (PHYSICS.md, "Cost"): a compact kernel (trilinear hat onto the 8 nodes
+/// around the particle, normalised like the Gaussian), then the Gaussian applied on the grid
+/// as three 1-D passes. The 1-D filter of a node b is the normalised Gaussian stencil of a
+/// point at b times w_b, so each pass keeps Σ f w exactly: conservative like the direct form,
+/// with the kernel widened by the hat (variance + h²/6 per axis). O(kernel width) per node and
+/// pass instead of O(kernel volume) per particle.
+#[derive(Debug, Clone)]
+pub struct TwoStep {
+    /// Per axis and target node a: the (b, K_ab) it gathers from.
+    rows: [Vec<Vec<(u32, f64)>>; 3],
+}
+
+fn gather_rows(n: usize, w: &[f64], stencil_at: impl Fn(usize) -> AxisWeights) -> Vec<Vec<(u32, f64)>> {
+    let mut rows = vec![Vec::new(); n];
+    for b in 0..n {
+        let s = stencil_at(b);
+        for (a, g) in s.idx.iter().zip(&s.g) {
+            rows[*a as usize].push((b as u32, g * w[b]));
+        }
+    }
+    rows
+}
+
+impl TwoStep {
+    pub fn new(g: &CouplingGrid, dep: &Depositor) -> Self {
+        let (s, r) = (dep.kernel.sigma, dep.rc);
+        let rows = [
+            gather_rows(g.nx(), &g.wx, |b| periodic_axis(&g.x, &g.wx, g.lx, g.x[b], s[0], r[0])),
+            gather_rows(g.ny(), &g.wy, |b| periodic_axis(&g.y, &g.wy, g.ly, g.y[b], s[1], r[1])),
+            gather_rows(g.nz(), &g.wz, |b| wall_axis(&g.z, &g.wz, g.z[b], s[2], r[2])),
+        ];
+        Self { rows }
+    }
+
+    /// The compact (hat) stencil of a particle at `p`.
+    pub fn hat_stencil(g: &CouplingGrid, p: [f64; 3]) -> Stencil {
+        let c = crate::coupling::locate(g, p);
+        let axis = |idx: [usize; 2], f: f64, w: &[f64]| {
+            AxisWeights { idx: vec![idx[0] as u32, idx[1] as u32], g: vec![1.0 - f, f] }.normalise(w)
+        };
+        Stencil { x: axis(c.i, c.f[0], &g.wx), y: axis(c.j, c.f[1], &g.wy), z: axis(c.k, c.f[2], &g.wz) }
+    }
+
+    /// Deposits like [`Depositor::deposit`] (same layout of `vals` and `out`).
+    pub fn deposit(
+        &self,
+        g: &CouplingGrid,
+        dep: &Depositor,
+        positions: &[[f64; 3]],
+        vals: &[f64],
+        ncomp: usize,
+        out: &mut [f64],
+    ) {
+        let st: Vec<Stencil> = positions.par_iter().map(|p| Self::hat_stencil(g, *p)).collect();
+        let n = g.n_nodes();
+        let mut tmp = vec![0.0; ncomp * n];
+        dep.deposit(g, &st, vals, ncomp, &mut tmp);
+        let (nx, ny) = (g.nx(), g.ny());
+        let plane = nx * ny;
+        for c in 0..ncomp {
+            let (a, b) = (&mut tmp[c * n..(c + 1) * n], &mut out[c * n..(c + 1) * n]);
+            // x: lines of nx
+            b.par_chunks_mut(nx).zip(a.par_chunks(nx)).for_each(|(o, i)| {
+                for (t, row) in o.iter_mut().zip(&self.rows[0]) {
+                    *t = row.iter().map(|(s, k)| k * i[*s as usize]).sum();
+                }
+            });
+            // y: within each plane, lines of nx at stride nx
+            a.par_chunks_mut(plane).zip(b.par_chunks(plane)).for_each(|(o, i)| {
+                for (t, row) in self.rows[1].iter().enumerate() {
+                    let line = &mut o[t * nx..(t + 1) * nx];
+                    line.fill(0.0);
+                    for (s, k) in row {
+                        for (x, v) in line.iter_mut().zip(&i[*s as usize * nx..(*s as usize + 1) * nx]) {
+                            *x += k * v;
+                        }
+                    }
+                }
+            });
+            // z: whole planes
+            b.par_chunks_mut(plane).enumerate().for_each(|(t, o)| {
+                o.fill(0.0);
+                for (s, k) in &self.rows[2][t] {
+                    for (x, v) in o.iter_mut().zip(&a[*s as usize * plane..(*s as usize + 1) * plane]) {
+                        *x += k * v;
+                    }
+                }
+            });
+        }
+    }
+}

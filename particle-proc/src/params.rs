@@ -110,11 +110,14 @@ pub struct DepositionParams {
     pub widths: [f64; 3],
     /// Cut-off ratio ε of eq. 3 (G(r_c) = ε G(0)); default 1e-3.
     pub epsilon: f64,
+    /// "direct" (default: the Gaussian of each particle onto the nodes) or "two_step" (a
+    /// compact kernel, then the separable Gaussian as three 1-D passes on the grid).
+    pub method: String,
 }
 
 impl Default for DepositionParams {
     fn default() -> Self {
-        Self { widths: [9.0, 3.0, 1.2], epsilon: 1e-3 }
+        Self { widths: [9.0, 3.0, 1.2], epsilon: 1e-3, method: "direct".into() }
     }
 }
 
@@ -338,6 +341,8 @@ pub struct Config {
     /// Deposition FWHM widths, absolute (δ_i of eq. 1).
     pub widths: [f64; 3],
     pub epsilon: f64,
+    /// Two-step (separable) deposition instead of the direct one.
+    pub two_step: bool,
     /// DEM step.
     pub dt: f64,
     pub substeps: u32,
@@ -473,6 +478,11 @@ impl ParticleParams {
         }
         let epsilon = check::in_left_open("deposition.epsilon", dep.epsilon, 0.0, 0.5)?;
         let widths = dep.widths.map(|w| w * d_p);
+        let two_step = match dep.method.as_str() {
+            "direct" => false,
+            "two_step" => true,
+            s => return Err(ParamError::new("deposition.method", format!("{s:?}"), "one of direct, two_step")),
+        };
 
         let b = &self.bed;
         let lx = check::positive("bed.lx", b.lx)?;
@@ -542,6 +552,7 @@ impl ParticleParams {
             model,
             widths,
             epsilon,
+            two_step,
             dt,
             substeps: t.substeps,
             min_steps_per_contact: min_steps,

@@ -6,7 +6,7 @@
 //! F_d + F_l + F_am of the step with the minus sign).
 
 use crate::coupling::BedSurface;
-use crate::deposit::{Depositor, Kernel, Stencil};
+use crate::deposit::{Depositor, Kernel, Stencil, TwoStep};
 use crate::error::DemError;
 use crate::params::{Config, Coupling, ParticleParams, volume};
 use crate::particles::Particles;
@@ -29,6 +29,7 @@ pub struct ParticleRole {
     dem: Dem,
     grid: Option<CouplingGrid>,
     depositor: Option<Depositor>,
+    two_step: Option<TwoStep>,
     /// φ at the current positions, when `phi_valid`.
     phi: Vec<f64>,
     phi_valid: bool,
@@ -58,6 +59,7 @@ impl ParticleRole {
             dem: Dem::new(cfg, particles)?,
             grid: None,
             depositor: None,
+            two_step: None,
             phi: Vec::new(),
             phi_valid: false,
             bed: None,
@@ -97,15 +99,25 @@ impl ParticleRole {
         self.dem.install(|| x.par_iter().with_min_len(64).map(|p| dep.stencil(g, *p)).collect())
     }
 
+    /// Deposits `ncomp` values per particle onto the nodes with the configured method.
+    fn deposit(&self, vals: &[f64], ncomp: usize, out: &mut [f64]) {
+        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
+        match &self.two_step {
+            Some(ts) => self.dem.install(|| ts.deposit(g, dep, &self.dem.p.x, vals, ncomp, out)),
+            None => {
+                let st = self.stencils();
+                self.dem.install(|| dep.deposit(g, &st, vals, ncomp, out));
+            }
+        }
+    }
+
     fn update_phi(&mut self) {
         if self.phi_valid || self.grid.is_none() {
             return;
         }
-        let st = self.stencils();
         let vals: Vec<f64> = self.dem.p.d.iter().map(|d| volume(*d)).collect();
-        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
-        let mut phi = vec![0.0; g.n_nodes()];
-        self.dem.install(|| dep.deposit(g, &st, &vals, 1, &mut phi));
+        let mut phi = vec![0.0; self.grid.as_ref().unwrap().n_nodes()];
+        self.deposit(&vals, 1, &mut phi);
         self.phi = phi;
         self.phi_valid = true;
     }
@@ -183,7 +195,9 @@ impl CoupledSolver for ParticleRole {
             ));
         }
         let cfg = &self.dem.cfg;
-        self.depositor = Some(Depositor::new(&grid, Kernel::new(cfg.widths, cfg.epsilon)));
+        let dep = Depositor::new(&grid, Kernel::new(cfg.widths, cfg.epsilon));
+        self.two_step = cfg.two_step.then(|| TwoStep::new(&grid, &dep));
+        self.depositor = Some(dep);
         self.grid = Some(grid);
         self.phi_valid = false;
         Ok(())
@@ -278,15 +292,13 @@ impl CoupledSolver for ParticleRole {
         }
         // φ and f_pf in one pass: they are adjacent in bit order, so their 4 components are
         // contiguous in the payload
-        let st = self.stencils();
         let p = &self.dem.p;
         let vals: Vec<f64> = (0..p.len())
             .flat_map(|i| [volume(p.d[i]), -self.feedback[i][0], -self.feedback[i][1], -self.feedback[i][2]])
             .collect();
-        let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let at = out.mask.offset(Field::VolumeFraction).unwrap() * n;
         let block = &mut out.data[at..at + 4 * n];
-        self.dem.install(|| dep.deposit(g, &st, &vals, 4, block));
+        self.deposit(&vals, 4, block);
         self.phi.clear();
         self.phi.extend_from_slice(&block[..n]);
         self.phi_valid = true;

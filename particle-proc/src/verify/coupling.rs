@@ -10,7 +10,7 @@
 use super::Row;
 use crate::bedgen::Rng;
 use crate::coupling::{interpolate, locate};
-use crate::deposit::{Depositor, Kernel, Stencil};
+use crate::deposit::{Depositor, Kernel, Stencil, TwoStep};
 use crate::params::volume;
 use schemas::CouplingGrid;
 
@@ -158,6 +158,39 @@ pub fn deposition_rows() -> Vec<Row> {
         (qi - total).abs() / scale,
         0.0,
         1e-12,
+    ));
+    // the two-step form: conservative to round-off as well, and close to the direct form
+    let ts = TwoStep::new(&g, &dep);
+    let mut phi2 = vec![0.0; n];
+    ts.deposit(&g, &dep, &xs, &vp, 1, &mut phi2);
+    let mut f2 = vec![0.0; 3 * n];
+    ts.deposit(&g, &dep, &xs, &force, 3, &mut f2);
+    rows.push(Row::new(
+        "deposition_two_step_volume",
+        "sum(phi w)/sum(V_p) - 1",
+        integral(&phi2) / vol - 1.0,
+        0.0,
+        1e-12,
+    ));
+    let total: f64 = (0..xs.len()).map(|p| force[3 * p]).sum();
+    let scale: f64 = (0..xs.len()).map(|p| force[3 * p].abs()).sum();
+    rows.push(Row::new(
+        "deposition_two_step_momentum_x",
+        "|sum(f w) - sum(F)|/sum|F|",
+        (integral(&f2[..n]) - total).abs() / scale,
+        0.0,
+        1e-12,
+    ));
+    let l2 = |a: &[f64]| a.iter().zip(&w).map(|(a, w)| a * a * w).sum::<f64>().sqrt();
+    let diff: Vec<f64> = phi.iter().zip(&phi2).map(|(a, b)| a - b).collect();
+    // the hat widens the kernel by h²/6 in variance per axis (here h/σ ≈ 0.3–0.8): a
+    // difference of a few per cent is expected; 20 % flags a broken filter
+    rows.push(Row::new(
+        "deposition_two_step_vs_direct",
+        "||phi_2 - phi||/||phi|| (w-weighted L2)",
+        l2(&diff) / l2(&phi),
+        0.0,
+        0.2,
     ));
     // the kernel is a Gaussian of the stated widths: FWHM of one particle's x weights
     let mid = dep.stencil(&g, [0.3, 0.15, 0.1]);
