@@ -196,6 +196,8 @@ fn main() {
             rep.steps
         );
         for threads in [1, 2] {
+            let name = format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len());
+            report(&name, threads, &bed_collisions(&bed, threads, 400));
             for two_step in [false, true] {
                 let how = if two_step { "two-step" } else { "direct" };
                 let name = format!(
