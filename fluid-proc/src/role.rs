@@ -62,7 +62,7 @@ impl FluidRole {
             return Err(ParamError::new("fluid.outputs", f.name(), "u, grad_p, omega, du_dt").into());
         }
         let solver = FluidSolver::new(cfg)?;
-        let grid = solver.ops.mesh.coupling_grid();
+        let grid = solver.coupling_grid();
         Ok(Self { solver, outputs, two_way, grid, phi_f: Vec::new() })
     }
 

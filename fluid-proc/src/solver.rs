@@ -189,6 +189,12 @@ impl FluidSolver {
         self.ops.n()
     }
 
+    /// The coupling grid: the unique GLL nodes (nx = Ex N, ny = Ey N, nz = Ez N + 1) with
+    /// their assembled 1-D quadrature weights (Σ f w = the GLL quadrature of ∫ f dV).
+    pub fn coupling_grid(&self) -> schemas::CouplingGrid {
+        self.ops.mesh.coupling_grid()
+    }
+
     /// Run `f` on the solver's thread pool.
     pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
         self.pool.install(f)
