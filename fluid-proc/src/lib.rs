@@ -1,5 +1,15 @@
 //! bedload's spectral-element fluid solver: the volume-filtered Navier–Stokes equations
 //! (eqs. 42–43 of Guan et al. 2021; PHYSICS.md, "Fluid") on a box periodic in x and y.
+//!
+//! Entry points:
+//! - [`params::FluidParams`] (the `[fluid]` scene section, serde, `deny_unknown_fields`) →
+//!   [`FluidParams::validate`] → [`FluidConfig`] (+ [`FluidConfig::derived`],
+//!   [`FluidConfig::dt_limit`]);
+//! - [`FluidSolver::new`] / [`FluidSolver::advance`] (one step, optional [`Coupling`]
+//!   φ_f, f_pf) / [`FluidSolver::coupling_grid`] / outputs (`pressure_gradient`,
+//!   `vorticity`, `material_acceleration`, `bed_fields`) / `checkpoint`, `restore`;
+//! - [`role::FluidRole`]: the [`schemas::solver::CoupledSolver`] implementation;
+//! - [`verify::run`]: the verification suite of `fluid-proc verify`.
 
 // Index loops over nodes, components and elements read like the equations they implement.
 #![allow(clippy::needless_range_loop)]

@@ -1,5 +1,5 @@
 //! The fluid side of the coupling: [`FluidRole`] implements
-//! [`CoupledSolver`](schemas::solver::CoupledSolver) for the SEM solver, so the process shell
+//! [`CoupledSolver`] for the SEM solver, so the process shell
 //! can drive it over IPC (DESIGN.md, "Processes and the coupling grid").
 //!
 //! One-way coupling: `inputs()` is empty, φ_f = 1 and f_pf = 0 at no cost. Two-way:
@@ -64,6 +64,19 @@ impl FluidRole {
         let solver = FluidSolver::new(cfg)?;
         let grid = solver.coupling_grid();
         Ok(Self { solver, outputs, two_way, grid, phi_f: Vec::new() })
+    }
+
+    /// As [`new`](Self::new), then the state of a checkpoint (the `initial = checkpoint`
+    /// case: the shell reads the file and passes its bytes).
+    pub fn from_checkpoint(
+        cfg: FluidConfig,
+        outputs: FieldMask,
+        two_way: bool,
+        bytes: &[u8],
+    ) -> Result<Self, FluidError> {
+        let mut r = Self::new(cfg, outputs, two_way)?;
+        r.solver.restore(bytes)?;
+        Ok(r)
     }
 
     pub fn solver(&self) -> &FluidSolver {

@@ -67,8 +67,7 @@ fn checkpoint_restart_continues_bit_for_bit() {
     run(&mut a, 0, 4, 2e-3);
     let bytes = a.checkpoint();
     run(&mut a, 4, 8, 2e-3);
-    let mut b = FluidRole::new(cfg, all_outputs(), true).unwrap();
-    b.restore(&bytes).unwrap();
+    let mut b = FluidRole::from_checkpoint(cfg, all_outputs(), true, &bytes).unwrap();
     run(&mut b, 4, 8, 2e-3);
     assert_eq!(a.solver().state, b.solver().state, "restart + continue differs from the uninterrupted run");
     let n = a.solver().n();
