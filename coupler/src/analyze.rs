@@ -3,9 +3,11 @@
 //! and Meyer-Peter & Müller, and the scatter of the local flux under coarse graining over
 //! boxes A = a_x × a_y (γ = A/d_p², eq. 46) and under time averaging (eq. 48).
 //!
-//! The local Shields number θ̂ needs the fluid's bed shear stress, which the recording does
-//! not carry yet: the scatter is therefore taken about the spatial mean of q̂ at each time
-//! (the fit at the nominal Θ), normalised by its value without averaging, and labelled so.
+//! With the fluid's bed statistics (`bed/fluid`, two-way runs) the local Shields number is
+//! θ̂_x = Θ τ_xz(z_b) and the scatter is eq. 47: σ = [1/N Σ (q̂* − q_fit(θ̂ − θ_cr))²]^½ with
+//! q_fit a least-squares power law in log space, normalised by its value without averaging.
+//! Without them (one-way runs) the scatter is taken about the spatial mean of q̂ at each time
+//! (the fit at the nominal Θ), and labelled so.
 
 use crate::record::{parse_field_bytes, read_all, read_metadata};
 use crate::scene::Scene;
@@ -67,6 +69,35 @@ fn area_mean(g: &CouplingGrid, f: &[f64]) -> f64 {
     s / (g.lx * g.ly)
 }
 
+/// Least-squares power law q = a x^b in log space over the pairs with x > 0 and q > 0;
+/// `None` with fewer than two such pairs.
+pub fn power_law_fit(pairs: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let pts: Vec<(f64, f64)> =
+        pairs.iter().filter(|(x, q)| *x > 0.0 && *q > 0.0).map(|(x, q)| (x.ln(), q.ln())).collect();
+    let n = pts.len() as f64;
+    if pts.len() < 2 {
+        return None;
+    }
+    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    if sxx <= 0.0 {
+        return None;
+    }
+    let b = sxy / sxx;
+    Some(((my - b * mx).exp(), b))
+}
+
+/// Eq. 47: RMS residual of q̂ about the power-law fit in (θ̂ − θ_cr); points below θ_cr are
+/// fitted with q_fit = 0.
+fn fit_scatter(q: &[Vec<f64>], theta: &[Vec<f64>], theta_cr: f64) -> f64 {
+    let pairs: Vec<(f64, f64)> =
+        q.iter().zip(theta).flat_map(|(q, t)| t.iter().zip(q).map(|(t, q)| (t - theta_cr, *q))).collect();
+    let Some((a, b)) = power_law_fit(&pairs) else { return f64::NAN };
+    let s: f64 = pairs.iter().map(|(x, q)| (q - if *x > 0.0 { a * x.powf(b) } else { 0.0 }).powi(2)).sum();
+    (s / pairs.len().max(1) as f64).sqrt()
+}
+
 /// RMS deviation of fields from their per-time area means.
 fn scatter(g: &CouplingGrid, fields: &[Vec<f64>]) -> f64 {
     let mut s = 0.0;
@@ -93,6 +124,8 @@ pub struct Analysis {
     pub q_star_wong_parker_0047: f64,
     pub q_star_mpm: f64,
     pub mean_bed_elevation: f64,
+    /// ⟨θ_x⟩ = Θ ⟨τ_xz(z_b)⟩ from the fluid's bed statistics (two-way runs).
+    pub mean_local_theta: Option<f64>,
     pub scatter_note: &'static str,
 }
 
@@ -115,12 +148,15 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
     let messages = read_all(recording).map_err(|e| err(e.to_string()))?;
     let mut grid = None;
     let mut bed = Vec::new();
+    let mut fluid_bed = std::collections::BTreeMap::new();
     for (topic, _, data) in &messages {
         let Some((h, p)) = parse_field_bytes(data) else { continue };
         if topic == Stream::FluidGrid.name() {
             grid = Some(CouplingGrid::from_wire(&p).map_err(|e| err(e.to_string()))?);
         } else if topic == Stream::BedStats.name() {
             bed.push((h.step, h.time, p));
+        } else if topic == Stream::FluidBed.name() {
+            fluid_bed.insert(h.step, p);
         }
     }
     let g = grid.ok_or_else(|| err("no fluid/grid in the recording".into()))?;
@@ -136,6 +172,8 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
     let (mut sum_q, mut sum_z, mut count) = (0.0, 0.0, 0usize);
     let mut series = Vec::new();
     let mut window: Vec<Vec<f64>> = Vec::new();
+    // Local θ̂_x = Θ τ_xz(z_b) at the same steps, when the fluid recorded it.
+    let mut theta_window: Vec<Vec<f64>> = Vec::new();
     for (step, time, p) in &bed {
         let (zb, qx) = (&p[..m], &p[m..2 * m]);
         let (mq, mz) = (area_mean(&g, qx), area_mean(&g, zb));
@@ -147,6 +185,9 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
             sum_z += mz;
             count += 1;
             window.push(qx.to_vec());
+            if let Some(fb) = fluid_bed.get(step) {
+                theta_window.push(fb[m..2 * m].iter().map(|t| theta * t).collect());
+            }
         }
     }
     std::fs::write(out.join("flux.csv"), csv).map_err(|e| err(e.to_string()))?;
@@ -164,11 +205,27 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
         q_star_wong_parker_0047: wong_parker(theta, 0.047),
         q_star_mpm: mpm(theta),
         mean_bed_elevation: sum_z / n,
-        scatter_note: "scatter of q_x about its spatial mean at each time (local theta not recorded)",
+        mean_local_theta: (!theta_window.is_empty())
+            .then(|| theta_window.iter().map(|t| area_mean(&g, t)).sum::<f64>() / theta_window.len() as f64),
+        scatter_note: if theta_window.len() == window.len() && !window.is_empty() {
+            "eq. 47: q* about the power-law fit in (theta_x - theta_cr), theta_x = Theta tau_xz(z_b)"
+        } else {
+            "scatter of q_x about its spatial mean at each time (local theta not recorded)"
+        },
+    };
+    let with_theta = theta_window.len() == window.len() && !window.is_empty();
+    let q_scale = theta.sqrt() / d_p;
+    let sigma = |q: &[Vec<f64>], t: &[Vec<f64>]| {
+        if with_theta {
+            let qs: Vec<Vec<f64>> = q.iter().map(|v| v.iter().map(|x| x * q_scale).collect()).collect();
+            fit_scatter(&qs, t, derived.theta_cr)
+        } else {
+            scatter(&g, q)
+        }
     };
 
     // Coarse graining (eq. 46) and time averaging (eq. 48) of the scatter.
-    let base = scatter(&g, &window);
+    let base = sigma(&window, &theta_window);
     let mut cg = String::from("gamma,aspect,a_x,a_y,sigma,sigma_normalised\n");
     let mut curves: Vec<Series> = Vec::new();
     for (aspect, color) in [(1.0, "#1f77b4"), (3.0, "#d62728"), (1.0 / 3.0, "#2ca02c")] {
@@ -179,7 +236,8 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
                 continue;
             }
             let grained: Vec<Vec<f64>> = window.iter().map(|q| coarse_grain(&g, q, ax, ay)).collect();
-            let s = scatter(&g, &grained);
+            let grained_t: Vec<Vec<f64>> = theta_window.iter().map(|t| coarse_grain(&g, t, ax, ay)).collect();
+            let s = sigma(&grained, &grained_t);
             let _ = writeln!(cg, "{gamma},{aspect},{ax},{ay},{s},{}", s / base);
             pts.push((gamma, s / base));
         }
@@ -191,12 +249,13 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
     let mut tpts = Vec::new();
     let mut k = 1;
     while k <= window.len() {
-        let averaged: Vec<Vec<f64>> = window
-            .chunks(k)
-            .filter(|c| c.len() == k)
-            .map(|c| (0..m).map(|i| c.iter().map(|q| q[i]).sum::<f64>() / k as f64).collect())
-            .collect();
-        let s = scatter(&g, &averaged);
+        let average = |w: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            w.chunks(k)
+                .filter(|c| c.len() == k)
+                .map(|c| (0..m).map(|i| c.iter().map(|q| q[i]).sum::<f64>() / k as f64).collect())
+                .collect()
+        };
+        let s = sigma(&average(&window), &average(&theta_window));
         let _ = writeln!(ta, "{k},{},{s},{}", k as f64 * dt_sample, s / base);
         tpts.push((k as f64 * dt_sample, s / base));
         k *= 2;
@@ -306,6 +365,14 @@ mod tests {
         // One-node boxes change nothing (w f / w: round-off only).
         let same = coarse_grain(&g, &f, 1e-6, 1e-6);
         assert!(same.iter().zip(&f).all(|(a, b)| (a - b).abs() <= 1e-15 * b.abs()), "{same:?}");
+    }
+
+    #[test]
+    fn power_law_fit_recovers_an_exact_law() {
+        let pairs: Vec<(f64, f64)> = (1..20).map(|i| 0.01 * i as f64).map(|x| (x, 4.93 * x.powf(1.6))).collect();
+        let (a, b) = power_law_fit(&pairs).unwrap();
+        assert!((a - 4.93).abs() < 1e-10 && (b - 1.6).abs() < 1e-12, "{a} {b}");
+        assert!(power_law_fit(&[(0.1, 1.0)]).is_none());
     }
 
     #[test]

@@ -3,7 +3,7 @@
 
 use crate::record::{RecordError, parse_field_bytes, read_all};
 use crate::vtk::{Array, write_collection, write_points, write_rectilinear};
-use schemas::solver::{BED_LAYOUT, STATE_LAYOUT};
+use schemas::solver::{BED_LAYOUT, FLUID_BED_LAYOUT, STATE_LAYOUT};
 use schemas::{CouplingGrid, FieldMask};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -67,12 +67,20 @@ pub fn export_vtk(recording: &Path, dir: &Path) -> Result<BTreeMap<String, usize
                 debug_assert_eq!(STATE_LAYOUT.len(), 9);
                 write_points(&path, [part(0), part(1), part(2)], &arrays).map_err(io(&path))?;
             }
-            Stream::BedStats => {
-                let g = grid.as_ref().ok_or_else(|| ExportError::Data("bed/stats without fluid/grid".into()))?;
-                let arrays = vec![
-                    Array { name: BED_LAYOUT[0].into(), values: vec![part(0)] },
-                    Array { name: "q".into(), values: (1..4).map(part).collect() },
-                ];
+            Stream::BedStats | Stream::FluidBed => {
+                let g = grid.as_ref().ok_or_else(|| ExportError::Data(format!("{topic} without fluid/grid")))?;
+                let arrays: Vec<Array> = if stream == Stream::BedStats {
+                    vec![
+                        Array { name: BED_LAYOUT[0].into(), values: vec![part(0)] },
+                        Array { name: "q".into(), values: (1..4).map(part).collect() },
+                    ]
+                } else {
+                    FLUID_BED_LAYOUT
+                        .iter()
+                        .enumerate()
+                        .map(|(c, name)| Array { name: name.to_string(), values: vec![part(c)] })
+                        .collect()
+                };
                 write_rectilinear(&path, [&g.x, &g.y, &[0.0]], &arrays).map_err(io(&path))?;
             }
             _ => {

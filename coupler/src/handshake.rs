@@ -97,6 +97,9 @@ pub fn streams(scene: &Scene) -> Vec<Stream> {
         if scene.has_fluid() {
             s.push(Stream::BedStats);
         }
+        if scene.two_way() {
+            s.push(Stream::FluidBed);
+        }
     }
     s
 }

@@ -7,7 +7,7 @@ use crate::plane::{Plane, RunError, bit, control_from_json, serve_args};
 use crate::record::{field_bytes, parse_field_bytes, read_all, read_metadata};
 use crate::scene::Scene;
 use schemas::FieldMask;
-use schemas::solver::{BED_LAYOUT, Role, STATE_LAYOUT};
+use schemas::solver::{BED_LAYOUT, FLUID_BED_LAYOUT, Role, STATE_LAYOUT};
 use schemas::wire::{Command, FieldHeader, StatusKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -62,6 +62,9 @@ fn locate(stream: Stream, h: &FieldHeader, i: usize) -> (String, u64) {
     }
     if stream == Stream::BedStats {
         return (BED_LAYOUT.get(comp).unwrap_or(&"?").to_string(), index);
+    }
+    if stream == Stream::FluidBed {
+        return (FLUID_BED_LAYOUT.get(comp).unwrap_or(&"?").to_string(), index);
     }
     if stream == Stream::FluidGrid {
         return ("grid".to_string(), i as u64);

@@ -108,8 +108,9 @@ pub trait CoupledSolver {
     /// Writes the `particle/state` payload (`state_len` values).
     fn write_state(&self, _out: &mut [f64]) {}
 
-    /// Length of the `bed/stats` payload (0: none; known once the grid is set): the
-    /// [`BED_LAYOUT`] arrays over the grid's x–y nodes, index `i + nx j`.
+    /// Length of the bed-statistics payload (0: none; known once the grid is set): arrays
+    /// over the grid's x–y nodes, index `i + nx j` — [`BED_LAYOUT`] on the particle side
+    /// (`bed/stats`), [`FLUID_BED_LAYOUT`] on the fluid side (`bed/fluid`).
     fn bed_stats_len(&self) -> usize {
         0
     }
@@ -121,6 +122,10 @@ pub trait CoupledSolver {
 /// Layout of the `bed/stats` stream: bed elevation z_b (φ = 0.1) and the flux q (eq. 45),
 /// each an array over the x–y nodes (the header's `n_nodes` holds nx·ny).
 pub const BED_LAYOUT: [&str; 4] = ["z_b", "q_x", "q_y", "q_z"];
+
+/// Layout of the `bed/fluid` stream: the bed elevation the fluid sees (φ = 0.1 crossing of
+/// the φ it received), the shear stress τ_xz = (1/Re_τ)(∂u/∂z + ∂w/∂x) and u, w there.
+pub const FLUID_BED_LAYOUT: [&str; 4] = ["z_b", "tau_xz", "u_bed", "w_bed"];
 
 /// Layout of the `particle/state` stream: x, y, z, u, v, w, ω_x, ω_y, ω_z, each an array
 /// over the particles (the header's `n_nodes` holds the particle count, `field_mask` 0).

@@ -40,6 +40,14 @@ pub fn output_stream(role: Role) -> Stream {
     }
 }
 
+/// The stream a role publishes its bed statistics on.
+pub fn bed_stream(role: Role) -> Stream {
+    match role {
+        Role::Fluid => Stream::FluidBed,
+        Role::Particle => Stream::BedStats,
+    }
+}
+
 pub fn input_stream(role: Role) -> Stream {
     output_stream(peer(role))
 }
@@ -250,7 +258,7 @@ impl Shell<'_> {
             )?);
         }
         for (stream, len) in
-            [(Stream::ParticleState, self.solver.state_len()), (Stream::BedStats, self.solver.bed_stats_len())]
+            [(Stream::ParticleState, self.solver.state_len()), (bed_stream(self.role), self.solver.bed_stats_len())]
         {
             if len > 0 {
                 let publisher = Some(FieldPublisher::new(self.endpoint.field_service(stream)?, stream.name(), len)?);
@@ -280,7 +288,11 @@ impl Shell<'_> {
         }
         if let (Some(bed), true) = (&self.bed, flags & PUBLISH_BED != 0) {
             let solver = &mut *self.solver;
-            let n = bed.len() / schemas::solver::BED_LAYOUT.len();
+            let layout = match self.role {
+                Role::Fluid => schemas::solver::FLUID_BED_LAYOUT.len(),
+                Role::Particle => schemas::solver::BED_LAYOUT.len(),
+            };
+            let n = bed.len() / layout;
             bed.send_with(header(n), |p| Ok::<(), ()>(solver.write_bed_stats(p)))?.expect("infallible fill");
         }
         let Some(output) = &self.output else {

@@ -74,12 +74,21 @@ pub enum Stream {
     FluidFields,
     ParticleFeedback,
     ParticleState,
+    /// The particle side's bed statistics (z_b, q).
     BedStats,
+    /// The fluid side's bed statistics (z_b from φ, τ_xz, u and w there).
+    FluidBed,
 }
 
 impl Stream {
-    pub const ALL: [Stream; 5] =
-        [Stream::FluidGrid, Stream::FluidFields, Stream::ParticleFeedback, Stream::ParticleState, Stream::BedStats];
+    pub const ALL: [Stream; 6] = [
+        Stream::FluidGrid,
+        Stream::FluidFields,
+        Stream::ParticleFeedback,
+        Stream::ParticleState,
+        Stream::BedStats,
+        Stream::FluidBed,
+    ];
 
     /// The service (and MCAP topic) name.
     pub const fn name(self) -> &'static str {
@@ -89,6 +98,7 @@ impl Stream {
             Stream::ParticleFeedback => "particle/feedback",
             Stream::ParticleState => "particle/state",
             Stream::BedStats => "bed/stats",
+            Stream::FluidBed => "bed/fluid",
         }
     }
 
@@ -99,7 +109,7 @@ impl Stream {
     /// The process that publishes it.
     pub const fn publisher(self) -> Role {
         match self {
-            Stream::FluidGrid | Stream::FluidFields => Role::Fluid,
+            Stream::FluidGrid | Stream::FluidFields | Stream::FluidBed => Role::Fluid,
             _ => Role::Particle,
         }
     }
