@@ -88,3 +88,60 @@ fn divergence_follows_the_volume_fraction() {
     }
     assert!(last.0 < 1e-5 && last.1 < 1e-6, "{last:?}");
 }
+
+/// Variable steps (Δt alternating h, h/2): BDF3/EXT3 with variable-step coefficients keeps
+/// order 3 (fitted slope 3 ± 0.3 over h = 0.04, 0.02, 0.01) on Taylor–Green at N = 14.
+#[test]
+fn variable_step_bdf3_keeps_third_order() {
+    use fluid_proc::FluidSolver;
+    use fluid_proc::params::{FluidParams, Forcing, Initial};
+    use std::f64::consts::PI;
+    let hs = [0.04, 0.02, 0.01];
+    let errs: Vec<f64> = hs
+        .iter()
+        .map(|&h| {
+            let p = FluidParams {
+                re_tau: 20.0,
+                lx: 2.0 * PI,
+                ly: 2.0 * PI,
+                z0: 0.0,
+                z1: 1.0,
+                ex: 2,
+                ey: 2,
+                ez: 1,
+                order: 14,
+                bottom: WallBc::FreeSlip,
+                top: WallBc::FreeSlip,
+                dealias: false,
+                forcing: Forcing::PressureGradient { g: [0.0; 3] },
+                initial: Initial::Rest,
+                cfl_max: 0.9,
+                ..Default::default()
+            };
+            let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+            let m = s.ops.mesh.clone();
+            let field = |t: f64| {
+                let f = (-0.1 * t).exp();
+                [
+                    m.sample(|x, y, _| -x.cos() * y.sin() * f),
+                    m.sample(|x, y, _| x.sin() * y.cos() * f),
+                    vec![0.0; m.n_nodes()],
+                ]
+            };
+            let times = [0.0, -h / 2.0, -1.5 * h];
+            s.set_history(&times, times.iter().map(|&t| field(t)).collect()).unwrap();
+            let mut k = 0;
+            while s.state.t < 1.5 - 1e-12 {
+                s.advance(if k % 2 == 0 { h } else { h / 2.0 }, None).unwrap();
+                k += 1;
+            }
+            let ex = field(s.state.t);
+            (0..2)
+                .map(|c| s.state.u[c].iter().zip(&ex[c]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max))
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    let slope = fitted_slope(&hs, &errs);
+    println!("variable-step BDF3: errors {errs:?}, slope {slope:.3}");
+    assert!((slope - 3.0).abs() < 0.3, "{errs:?}");
+}
