@@ -100,6 +100,26 @@ impl CouplingGrid {
         self.lx * self.ly * (self.z[self.nz() - 1] - self.z[0])
     }
 
+    /// Per x–y column (index `i + nx j`), the highest z at which `field` (a node field) falls
+    /// through `level` going up, linear in z between nodes: the bed surface z_b of a
+    /// volume fraction at φ = 0.1 (PHYSICS.md, "Bed statistics"). `z[0]` where the column
+    /// never reaches `level`, the top where it is still at or above it there.
+    pub fn level_crossing(&self, field: &[f64], level: f64) -> Vec<f64> {
+        let (plane, nz) = (self.nx() * self.ny(), self.nz());
+        (0..plane)
+            .map(|c| {
+                let at = |k: usize| field[c + plane * k];
+                if at(nz - 1) >= level {
+                    return self.z[nz - 1];
+                }
+                (0..nz - 1).rev().find(|&k| at(k) >= level && at(k + 1) < level).map_or(self.z[0], |k| {
+                    let (lo, hi) = (at(k), at(k + 1));
+                    self.z[k] + (lo - level) / (lo - hi) * (self.z[k + 1] - self.z[k])
+                })
+            })
+            .collect()
+    }
+
     /// Flattened form for the wire: `[nx, ny, nz, lx, ly, x.., y.., z.., wx.., wy.., wz..]`.
     pub fn to_wire(&self) -> Vec<f64> {
         let mut v = vec![self.nx() as f64, self.ny() as f64, self.nz() as f64, self.lx, self.ly];
@@ -148,6 +168,21 @@ mod tests {
         }
         assert!((s - g.volume()).abs() < 1e-14);
         assert_eq!(g.index(1, 2, 3), 1 + 8 * (2 + 6 * 3));
+    }
+
+    #[test]
+    fn level_crossing_finds_the_highest_fall_through() {
+        let g = CouplingGrid::uniform([2, 2, 5], 1.0, 1.0, 0.0, 1.0).unwrap();
+        // Column a: 0.6, 0.6, 0.3, 0.0, 0.0 → crosses 0.1 between z = 0.5 and 0.75, at 2/3.
+        // Column b: a second, higher layer 0.6, 0.0, 0.0, 0.2, 0.0 → the crossing above 0.2.
+        let (a, b) = ([0.6, 0.6, 0.3, 0.0, 0.0], [0.6, 0.0, 0.0, 0.2, 0.0]);
+        let f: Vec<f64> = (0..5).flat_map(|k| [a[k], b[k], a[k], b[k]]).collect();
+        let zb = g.level_crossing(&f, 0.1);
+        assert!((zb[0] - (0.5 + 0.25 * 2.0 / 3.0)).abs() < 1e-15, "{zb:?}");
+        assert!((zb[1] - (0.75 + 0.25 * 0.5)).abs() < 1e-15, "{zb:?}");
+        assert_eq!(zb[2..], zb[..2]);
+        assert_eq!(g.level_crossing(&[0.0; 20], 0.1), vec![0.0; 4]);
+        assert_eq!(g.level_crossing(&[0.5; 20], 0.1), vec![1.0; 4]);
     }
 
     #[test]
