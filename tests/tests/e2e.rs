@@ -124,45 +124,46 @@ fn one_way_coupling_is_identical_in_both_schemes() {
     assert!(states[0] == states[1], "one-way sequential and parallel runs differ");
 }
 
-#[test]
-fn restart_from_a_checkpoint_continues_bit_for_bit() {
-    let dir = scratch("restart");
-    let body = tracer_scene(30, "sequential", 0.02) + "\n[record]\ncheckpoint_every = 10\n";
-    let scene = write(&dir, "scene.toml", &body);
+/// Runs `body` (a scene without `[record]`) for 30 steps with checkpoints every 10, restarts
+/// from step 20, and compares every stream of the restarted run with the uninterrupted one.
+fn restart_matches(name: &str, body: String, streams: &[&str]) {
+    let dir = scratch(name);
+    let scene = write(&dir, "scene.toml", &(body + "\n[record]\ncheckpoint_every = 10\n"));
     let (full, part) = (dir.join("full"), dir.join("part"));
     let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", full.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{name}: {}", text(&o));
     for step in [10, 20, 30] {
         for role in ["fluid", "particle"] {
-            assert!(full.join(format!("checkpoints/{role}-{step:08}.ckpt")).is_file(), "{role} checkpoint {step}");
+            let f = full.join(format!("checkpoints/{role}-{step:08}.ckpt"));
+            assert!(f.is_file(), "{name}: {role} checkpoint {step}");
         }
     }
     let ckpt = full.join("checkpoints");
-    let o = run_coupler(&[
-        "run",
-        scene.to_str().unwrap(),
-        "--out",
-        part.to_str().unwrap(),
-        "--quiet",
-        "--restart",
-        ckpt.to_str().unwrap(),
-        "--from",
-        "20",
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let stream = |d: &std::path::Path| -> std::collections::BTreeMap<u64, Vec<u8>> {
-        coupler::record::read_all(&d.join("run.mcap"))
-            .unwrap()
-            .into_iter()
-            .filter(|m| m.0 == "particle/state")
-            .map(|m| (coupler::record::parse_field_bytes(&m.2).unwrap().0.step, m.2))
-            .collect()
-    };
-    let (a, b) = (stream(&full), stream(&part));
-    assert_eq!(b.keys().copied().collect::<Vec<_>>(), (20..=30).collect::<Vec<_>>());
-    for (step, bytes) in &b {
-        assert!(a[step] == *bytes, "particle/state differs at step {step} after restart");
+    let (s, p, c) = (scene.to_str().unwrap(), part.to_str().unwrap(), ckpt.to_str().unwrap());
+    let o = run_coupler(&["run", s, "--out", p, "--quiet", "--restart", c, "--from", "20"]);
+    assert!(o.status.success(), "{name}: {}", text(&o));
+    for topic in streams {
+        let samples = |d: &std::path::Path| -> std::collections::BTreeMap<u64, Vec<u8>> {
+            coupler::record::read_all(&d.join("run.mcap"))
+                .unwrap()
+                .into_iter()
+                .filter(|m| m.0 == *topic)
+                .map(|m| (coupler::record::parse_field_bytes(&m.2).unwrap().0.step, m.2))
+                .collect()
+        };
+        let (a, b) = (samples(&full), samples(&part));
+        assert_eq!(b.keys().copied().collect::<Vec<_>>(), (20..=30).collect::<Vec<_>>(), "{name}: {topic}");
+        for (step, bytes) in &b {
+            assert!(a[step] == *bytes, "{name}: {topic} differs at step {step} after restart");
+        }
     }
+}
+
+#[test]
+fn restart_from_a_checkpoint_continues_bit_for_bit() {
+    restart_matches("restart-tracers", tracer_scene(30, "sequential", 0.02), &["particle/state", "fluid/fields"]);
+    restart_matches("restart-sem", sem_tracer_scene(30), &["particle/state", "fluid/fields"]);
+    restart_matches("restart-dem", dem_scene(30, "EL3"), &["particle/state", "bed/stats"]);
 }
 
 #[test]
