@@ -187,18 +187,12 @@ impl Scene {
         Self::parse(&text, &path.display().to_string())
     }
 
-    /// The DEM parameters (`None` without a `[particles]` section), with the coupling mode
-    /// the scene resolved: `dry` without a fluid, else `two_way` or `one_way`.
+    /// The DEM parameters (`None` without a `[particles]` section); their coupling mode is
+    /// the one the scene resolved (written into the effective scene, so that a particle
+    /// process reading `[particles]` alone sees it too).
     pub fn particles(&self) -> Option<ParticleParams> {
         let t = self.particles.as_ref()?;
-        let mut p: ParticleParams = toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse");
-        p.model.coupling = match (self.has_fluid(), self.two_way()) {
-            (false, _) => "dry",
-            (true, true) => "two_way",
-            (true, false) => "one_way",
-        }
-        .to_string();
-        Some(p)
+        Some(toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse"))
     }
 
     /// The one validation pass; resolves the coupling field set.
@@ -272,6 +266,18 @@ impl Scene {
         }
         let names = fields.fields().map(|f| f.name().to_string()).collect();
         self.coupling = CouplingParams { fields: Some(names), two_way: Some(two_way) };
+        // The DEM's coupling mode as resolved: dry without a fluid, else two- or one-way.
+        let mode = match (has_fluid, two_way) {
+            (false, _) => "dry",
+            (true, true) => "two_way",
+            (true, false) => "one_way",
+        };
+        if let Some(t) = self.particles.as_mut() {
+            let model = t.entry("model").or_insert_with(|| toml::Value::Table(Default::default()));
+            if let Some(m) = model.as_table_mut() {
+                m.insert("coupling".into(), toml::Value::String(mode.into()));
+            }
+        }
         Ok(self)
     }
 
