@@ -269,9 +269,9 @@ fn write_outputs(
     let summary = format!(
         "# Turbulent {name} channel, Re_τ = 180 (G = 1)\n\n\
          - mesh: {}×{}×{} elements, N = {order}, z bounds {:?}; {} unique points; Δx⁺,Δy⁺ mean {:.1}, {:.1}; first node z⁺ = {:.2}\n\
-         - dt = {dt}, BDF3/EXT3, 3/2 dealiasing, t = 0..{t_end}, averaging window t = {t_avg}..{t_end} ({} samples, every 10 steps)\n\
+         - dt = {dt}, BDF3/EXT3, 3/2 dealiasing, t = 0..{t_end:.2}, averaging window t = {t_avg}..{t_end:.2} ({} samples, every 10 steps)\n\
          - initial: Reichardt profile + divergence-free perturbations (amplitude 0.3, seed 2026)\n\
-         - wall time {wall:.0} s ({:.2} ms/step, 1 thread = {threads})\n\
+         - wall time {wall:.0} s ({:.2} ms/step, threads = {threads}, shared machine)\n\
          - measured u_τ = {ut:.4} (τ_w = {:.4}); final bulk velocity {:.3}\n\
          - U⁺ vs MKM (y⁺ ≤ 178): max |ΔU⁺| = {:.2}, rms {:.2}\n",
         el[0],
