@@ -82,13 +82,13 @@ fn main() -> Result<()> {
             eprintln!("all {} rows pass", rows.len());
         }
         Command::Explain { params } => {
-            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!("particles.{e}"))?;
+            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!(e.within("particles")))?;
             for (k, v) in cfg.derived().rows() {
                 println!("{k:<16} {v:.6e}");
             }
         }
         Command::Bed { params, out } => {
-            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!("particles.{e}"))?;
+            let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!(e.within("particles")))?;
             let (bed, rep) = particle_proc::bedgen::generate(&cfg)?;
             bed.save(&out)?;
             eprintln!(
