@@ -237,6 +237,14 @@ impl FluidParams {
                 geometric_bounds(self.z0, self.z1, self.ez, self.z_stretch)
             }
         };
+        let h_min = (1..z_bounds.len()).map(|i| z_bounds[i] - z_bounds[i - 1]).fold(f64::INFINITY, f64::min);
+        if h_min < 1e-6 * (self.z1 - self.z0) {
+            return Err(ParamError::new(
+                "z_stretch",
+                self.z_stretch,
+                format!("z elements of at least 1e-6 of the height (smallest {h_min:e})"),
+            ));
+        }
         match &self.forcing {
             Forcing::PressureGradient { g } => {
                 for (c, v) in g.iter().enumerate() {
@@ -318,6 +326,10 @@ mod tests {
         assert_eq!(FluidParams { ez: 0, ..Default::default() }.validate().unwrap_err().key, "fluid.ez");
         assert_eq!(FluidParams { cfl_max: 5.0, ..Default::default() }.validate().unwrap_err().key, "fluid.cfl_max");
         assert_eq!(FluidParams { re_tau: f64::NAN, ..Default::default() }.validate().unwrap_err().key, "fluid.re_tau");
+        assert_eq!(
+            FluidParams { ez: 100, z_stretch: 20.0, ..Default::default() }.validate().unwrap_err().key,
+            "fluid.z_stretch"
+        );
         let zb = FluidParams { ez: 2, z_bounds: Some(vec![0.0, 2.0, 1.31]), ..Default::default() };
         assert_eq!(zb.validate().unwrap_err().key, "fluid.z_bounds[2]");
     }
