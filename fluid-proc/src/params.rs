@@ -267,10 +267,6 @@ impl FluidParams {
         if nodes > 5e8 {
             return Err(ParamError::new("ex·ey·ez", format!("{} unique nodes", nodes), "at most 5e8 nodes (≈ 150 GB)"));
         }
-        // The box must have at least one unknown per direction for the FDM.
-        if self.bottom == WallBc::NoSlip && self.top == WallBc::NoSlip && self.ez * self.order < 2 {
-            return Err(ParamError::new("ez", self.ez, "ez·order >= 2 for two no-slip walls"));
-        }
         Ok(FluidConfig { params: self.clone(), nu: 1.0 / self.re_tau, z_bounds })
     }
 }
