@@ -74,18 +74,12 @@ fn area_mean(g: &CouplingGrid, f: &[f64]) -> f64 {
 pub fn power_law_fit(pairs: &[(f64, f64)]) -> Option<(f64, f64)> {
     let pts: Vec<(f64, f64)> =
         pairs.iter().filter(|(x, q)| *x > 0.0 && *q > 0.0).map(|(x, q)| (x.ln(), q.ln())).collect();
-    let n = pts.len() as f64;
-    if pts.len() < 2 {
+    if pts.len() < 2 || pts.iter().all(|p| p.0 == pts[0].0) {
         return None;
     }
-    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
-    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    if sxx <= 0.0 {
-        return None;
-    }
-    let b = sxy / sxx;
-    Some(((my - b * mx).exp(), b))
+    let (x, y): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+    let (ln_a, b) = schemas::verify::linear_fit(&x, &y);
+    Some((ln_a.exp(), b))
 }
 
 /// Eq. 47: RMS residual of q̂ about the power-law fit in (θ̂ − θ_cr); points below θ_cr are

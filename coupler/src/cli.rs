@@ -136,8 +136,8 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
         "particle" => Role::Particle,
         other => anyhow::bail!("--role {other}: allowed fluid, particle"),
     };
-    let (mut solver, threads) = crate::roles::build(&scene, role)?;
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
+    // Each solver runs on its own pool of `threads` (its section's key).
+    let mut solver = crate::roles::build(&scene, role)?;
     let with_peer = handshake::roles(&scene).len() == 2;
     match transport::shell::run(args, solver.as_mut(), &text, with_peer) {
         // Already reported to the coupler through the status stream, which prints it once.

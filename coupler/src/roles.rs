@@ -7,20 +7,20 @@ use particle_proc::role::ParticleRole;
 use schemas::ParamError;
 use schemas::solver::{CoupledSolver, Role};
 
-/// The in-process solver for `role`, as the scene configures it, and its thread budget.
-pub fn build(scene: &Scene, role: Role) -> Result<(Box<dyn CoupledSolver>, usize), ParamError> {
+/// The in-process solver for `role`, as the scene configures it.
+pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamError> {
     match role {
         Role::Fluid => {
             if let Some(p) = &scene.prescribed_flow {
                 let flow =
                     PrescribedFlow::new(p.clone(), scene.fluid_outputs()).map_err(|e| e.within("prescribed_flow"))?;
-                return Ok((Box::new(flow), 1));
+                return Ok(Box::new(flow));
             }
             if let Some(f) = &scene.fluid {
                 let cfg = f.validate()?;
                 let role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
-                return Ok((Box::new(role), f.threads.max(1)));
+                return Ok(Box::new(role));
             }
             Err(ParamError::new("fluid", "absent", "a [fluid] or [prescribed_flow] section"))
         }
@@ -28,7 +28,7 @@ pub fn build(scene: &Scene, role: Role) -> Result<(Box<dyn CoupledSolver>, usize
             if let Some(p) = scene.particles() {
                 let role =
                     ParticleRole::from_params(&p).map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
-                return Ok((Box::new(role), p.threads.max(1)));
+                return Ok(Box::new(role));
             }
             if scene.external_particles.is_some() {
                 return Err(ParamError::new(

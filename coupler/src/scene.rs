@@ -152,10 +152,7 @@ struct TypedParticles {
 }
 
 fn parse_field(key: &str, name: &str) -> Result<Field, ParamError> {
-    Field::ALL
-        .into_iter()
-        .find(|f| f.name() == name)
-        .ok_or_else(|| ParamError::new(key, name, "one of u, grad_p, omega, du_dt, phi, f_pf"))
+    Field::from_name(name).ok_or_else(|| ParamError::new(key, name, "one of u, grad_p, omega, du_dt, phi, f_pf"))
 }
 
 fn parse_fields(key: &str, names: &[String]) -> Result<FieldMask, ParamError> {

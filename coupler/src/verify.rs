@@ -129,26 +129,12 @@ pub fn run(which: Suites, quick: bool, work: &Path, mut progress: impl FnMut(&st
     let suite = if quick { particle_proc::verify::Suite::Quick } else { particle_proc::verify::Suite::Full };
     if on(Suites::Particle) {
         progress("particle solver (DEM)");
-        rows.extend(particle_proc::verify::run(suite, |name| progress(name)).rows.into_iter().map(|r| Row {
-            case: r.case,
-            quantity: r.quantity,
-            measured: r.measured,
-            reference: r.reference,
-            tolerance: r.tolerance,
-            pass: r.pass,
-        }));
+        rows.extend(particle_proc::verify::run(suite, |name| progress(name)).rows);
     }
     if on(Suites::Fluid) {
         progress("fluid solver (SEM)");
         match fluid_proc::verify::run(|r| progress(&r.case)) {
-            Ok(fr) => rows.extend(fr.into_iter().map(|r| Row {
-                case: r.case,
-                quantity: r.quantity,
-                measured: r.measured,
-                reference: r.reference,
-                tolerance: r.tolerance,
-                pass: r.pass,
-            })),
+            Ok(fr) => rows.extend(fr),
             Err(e) => rows.push(failed("fluid", e.to_string())),
         }
     }

@@ -1,6 +1,6 @@
 //! `fluid-proc`: the SEM fluid solver's command line. Subcommands: `verify` (the
-//! verification suite) and `channel` (the long turbulent-channel run). The process shell
-//! (`serve`) is added by the coordinator as one more subcommand.
+//! verification suite), `channel` (the long turbulent-channel run) and `serve` (the fluid
+//! role of a coupled run, SEM or prescribed flow, over the run's transport).
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -28,6 +28,10 @@ enum ChannelKind {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the fluid role of a coupled run (started by `coupler run` when the scene's
+    /// `executables.fluid` names this program): `[fluid]` (SEM) or `[prescribed_flow]` of
+    /// the effective scene, publishing its `[coupling] fields`.
+    Serve(transport::shell::ServeArgs),
     /// Run the verification cases; print case, quantity, measured, reference, tolerance,
     /// pass per row. Exit status 1 if any row fails.
     Verify {
@@ -70,9 +74,41 @@ enum Command {
     },
 }
 
+/// The fluid of an effective scene, served over the run's transport.
+fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
+    use schemas::solver::CoupledSolver;
+    let text = transport::shell::scene_text(args)?;
+    let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
+    let coupling = scene.get("coupling");
+    let two_way = coupling.and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
+    let mut outputs = schemas::FieldMask::EMPTY;
+    for v in coupling.and_then(|c| c.get("fields")).and_then(|v| v.as_array()).into_iter().flatten() {
+        let name = v.as_str().unwrap_or_default();
+        let f = schemas::Field::from_name(name).with_context(|| format!("coupling.fields: unknown field {name:?}"))?;
+        outputs = outputs.with(f);
+    }
+    let mut solver: Box<dyn CoupledSolver> = if let Some(t) = scene.get("fluid") {
+        let params: FluidParams = t.clone().try_into().context("[fluid]")?;
+        let cfg = params.validate()?;
+        Box::new(fluid_proc::role::FluidRole::new(cfg, outputs, two_way)?)
+    } else if let Some(t) = scene.get("prescribed_flow") {
+        let params: fluid_proc::prescribed::PrescribedParams = t.clone().try_into().context("[prescribed_flow]")?;
+        Box::new(fluid_proc::prescribed::PrescribedFlow::new(params, outputs).map_err(|e| e.within("prescribed_flow"))?)
+    } else {
+        anyhow::bail!("the scene has neither [fluid] nor [prescribed_flow]");
+    };
+    let with_peer = scene.contains_key("particles") || scene.contains_key("external_particles");
+    match transport::shell::run(args, solver.as_mut(), &text, with_peer) {
+        // Already reported to the coupler through the status stream.
+        Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
+        r => Ok(r?),
+    }
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Serve(args) => serve(&args),
         Command::Verify { json } => verify(json),
         Command::Channel { kind, lx, ly, ex, ey, ez, order, z_stretch, dt, t_end, t_avg, threads, out } => {
             channel(kind, [lx, ly], [ex, ey, ez], order, z_stretch, dt, t_end, t_avg, threads, out)

@@ -86,22 +86,7 @@ impl BedSurface {
     }
 
     pub fn from_phi(g: &CouplingGrid, phi: &[f64], level: f64) -> Self {
-        let (nx, ny, nz) = (g.nx(), g.ny(), g.nz());
-        let mut zb = vec![g.z[0]; nx * ny];
-        for (c, out) in zb.iter_mut().enumerate() {
-            let at = |k: usize| phi[c + nx * ny * k];
-            for k in (0..nz - 1).rev() {
-                let (lo, hi) = (at(k), at(k + 1));
-                if lo >= level && hi < level {
-                    *out = g.z[k] + (lo - level) / (lo - hi) * (g.z[k + 1] - g.z[k]);
-                    break;
-                }
-            }
-            if at(nz - 1) >= level {
-                *out = g.z[nz - 1];
-            }
-        }
-        Self { zb }
+        Self { zb: g.level_crossing(phi, level) }
     }
 
     /// z_b at (x, y), bilinear on the x–y nodes.

@@ -5,6 +5,7 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use particle_proc::params::ParticleParams;
+use particle_proc::role::ParticleRole;
 use particle_proc::verify::{self, Suite};
 use std::path::PathBuf;
 
@@ -37,6 +38,26 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Serve the particle role of a coupled run (started by `coupler run` when the scene's
+    /// `executables.particle` names this program): reads `[particles]` of the effective scene.
+    Serve(transport::shell::ServeArgs),
+}
+
+/// The DEM of an effective scene (its `[particles]` table, the coupling mode resolved by the
+/// coupler), served over the run's transport.
+fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
+    let text = transport::shell::scene_text(args)?;
+    let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
+    let section = scene.get("particles").cloned().context("the scene has no [particles] section")?;
+    let params: ParticleParams = section.try_into().context("[particles]")?;
+    // The DEM runs on its own pool of `threads` (ParticleParams).
+    let mut role = ParticleRole::from_params(&params)?;
+    let with_peer = scene.contains_key("fluid") || scene.contains_key("prescribed_flow");
+    match transport::shell::run(args, &mut role, &text, with_peer) {
+        // Already reported to the coupler through the status stream.
+        Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
+        r => Ok(r?),
+    }
 }
 
 fn load(path: &Option<PathBuf>) -> Result<ParticleParams> {
@@ -87,6 +108,7 @@ fn main() -> Result<()> {
                 println!("{k:<16} {v:.6e}");
             }
         }
+        Command::Serve(args) => serve(&args)?,
         Command::Bed { params, out } => {
             let cfg = load(&params)?.validate().map_err(|e| anyhow::anyhow!(e.within("particles")))?;
             let (bed, rep) = particle_proc::bedgen::generate(&cfg)?;

@@ -52,6 +52,11 @@ impl Field {
         }
     }
 
+    /// The field of a [`name`](Self::name).
+    pub fn from_name(name: &str) -> Option<Field> {
+        Field::ALL.into_iter().find(|f| f.name() == name)
+    }
+
     pub const fn bit(self) -> u32 {
         1 << (self as u32)
     }

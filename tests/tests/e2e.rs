@@ -247,6 +247,35 @@ print(repr(sum(means) / len(means)))
     }
 }
 
+#[test]
+fn solver_executables_swap_in_through_the_schema() {
+    // The same scene served three ways: the coupler in both roles, particle-proc's own
+    // executable in the particle role, fluid-proc's in the fluid role. Same schema, same
+    // deterministic solvers: the recorded streams agree bit for bit.
+    let dir = scratch("swap");
+    let base = dem_scene(6, "EL3");
+    let variants = [
+        ("coupler", String::new()),
+        ("particle-proc", format!("[executables]\nparticle = \"{}\"\n", sibling("particle-proc").display())),
+        ("fluid-proc", format!("[executables]\nfluid = \"{}\"\n", sibling("fluid-proc").display())),
+    ];
+    let mut recorded = Vec::new();
+    for (name, exes) in variants {
+        let scene = write(&dir, &format!("{name}.toml"), &format!("{exes}{base}"));
+        let out = dir.join(name);
+        let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+        assert!(o.status.success(), "{name}: {}", text(&o));
+        let msgs = coupler::record::read_all(&out.join("run.mcap")).unwrap();
+        let streams: Vec<_> =
+            msgs.into_iter().filter(|m| m.0 == "particle/state" || m.0 == "fluid/fields").map(|m| (m.0, m.2)).collect();
+        assert_eq!(streams.len(), 2 * 7, "{name}");
+        recorded.push((name, streams));
+    }
+    for (name, s) in &recorded[1..] {
+        assert!(*s == recorded[0].1, "{name} differs from the coupler's own roles");
+    }
+}
+
 /// The child of `parent` serving `role`, found through /proc.
 fn solver_pid(parent: u32, role: &str) -> Option<u32> {
     let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;

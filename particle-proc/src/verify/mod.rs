@@ -12,41 +12,7 @@ pub mod threads;
 
 use crate::params::ParticleParams;
 
-/// One verification row: passes when |measured − reference| ≤ tolerance.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Row {
-    pub case: String,
-    pub quantity: String,
-    pub measured: f64,
-    pub reference: f64,
-    pub tolerance: f64,
-    pub pass: bool,
-}
-
-impl Row {
-    pub fn new(
-        case: impl Into<String>,
-        quantity: impl Into<String>,
-        measured: f64,
-        reference: f64,
-        tolerance: f64,
-    ) -> Self {
-        let pass = (measured - reference).abs() <= tolerance;
-        Self { case: case.into(), quantity: quantity.into(), measured, reference, tolerance, pass }
-    }
-
-    /// A lower bound: passes when measured ≥ reference (tolerance 0).
-    pub fn at_least(case: impl Into<String>, quantity: impl Into<String>, measured: f64, reference: f64) -> Self {
-        Self {
-            case: case.into(),
-            quantity: quantity.into(),
-            measured,
-            reference,
-            tolerance: 0.0,
-            pass: measured >= reference,
-        }
-    }
-}
+pub use schemas::verify::Row;
 
 /// Parameters of a dry test box (paper's d_p, β, k_c) with restitution `e` and friction `mu`,
 /// no body force, 12 d_p wide and high.
@@ -62,15 +28,7 @@ pub fn dry_params(e: f64, mu: f64) -> ParticleParams {
     p
 }
 
-/// Least-squares slope of log y against log x.
-pub fn fit_slope(x: &[f64], y: &[f64]) -> f64 {
-    let (lx, ly): (Vec<f64>, Vec<f64>) = x.iter().zip(y).map(|(a, b)| (a.ln(), b.ln())).unzip();
-    let n = lx.len() as f64;
-    let (mx, my) = (lx.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
-    let sxy: f64 = lx.iter().zip(&ly).map(|(a, b)| (a - mx) * (b - my)).sum();
-    let sxx: f64 = lx.iter().map(|a| (a - mx) * (a - mx)).sum();
-    sxy / sxx
-}
+pub use schemas::verify::log_slope as fit_slope;
 
 /// Which cases to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

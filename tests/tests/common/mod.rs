@@ -14,6 +14,19 @@ pub fn tracers() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_stokes-tracers"))
 }
 
+/// A binary of another workspace package, built next to ours by `cargo test --workspace`
+/// (the README's test command: those packages have integration tests, so Cargo builds
+/// their binaries into the same directory).
+pub fn sibling(name: &str) -> PathBuf {
+    let p = coupler().with_file_name(name);
+    assert!(
+        p.is_file(),
+        "{} not built: run the workspace tests (cargo test --workspace --profile test-opt)",
+        p.display()
+    );
+    p
+}
+
 /// A fresh scratch directory per test.
 pub fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("bedload-e2e-{}-{name}", std::process::id()));
