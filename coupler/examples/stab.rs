@@ -145,14 +145,19 @@ fn main() {
         );
         wmax_prev = wm;
         if profile > 0 && (step + 1) % profile == 0 {
-            println!("  z-profile: k z  phi_mean  rms(u') rms(v) rms(w) max|w| mean(u) mean(f_x/phi_f) rms(f'_z/phi_f)");
+            println!(
+                "  z-profile: k z  phi_mean  rms(u') rms(v) rms(w) max|w| mean(u) mean(f_x/phi_f) rms(f'_z/phi_f)"
+            );
             for k in 0..nz {
                 let r = k * plane..(k + 1) * plane;
                 let mean = |a: &[f64]| a[r.clone()].iter().sum::<f64>() / plane as f64;
-                let rms = |a: &[f64], m: f64| (a[r.clone()].iter().map(|x| (x - m).powi(2)).sum::<f64>() / plane as f64).sqrt();
+                let rms = |a: &[f64], m: f64| {
+                    (a[r.clone()].iter().map(|x| (x - m).powi(2)).sum::<f64>() / plane as f64).sqrt()
+                };
                 let um = mean(&u[0]);
                 let fx: Vec<f64> = (0..n).map(|p| if r.contains(&p) { f[p] / (1.0 - phi[p]) } else { 0.0 }).collect();
-                let fz: Vec<f64> = (0..n).map(|p| if r.contains(&p) { f[2 * n + p] / (1.0 - phi[p]) } else { 0.0 }).collect();
+                let fz: Vec<f64> =
+                    (0..n).map(|p| if r.contains(&p) { f[2 * n + p] / (1.0 - phi[p]) } else { 0.0 }).collect();
                 let fzm = mean(&fz);
                 println!(
                     "  {:3} {:.4} {:.4} {:.3e} {:.3e} {:.3e} {:.3e} {:.4} {:.3e} {:.3e}",

@@ -115,6 +115,9 @@ pub fn status_json(role: Role, s: &Status) -> serde_json::Value {
     json
 }
 
+/// The statuses received during a wait, in arrival order.
+pub type Statuses = Vec<(Role, Status)>;
+
 pub struct Plane {
     pub endpoint: Endpoint,
     waiter: Waiter,
@@ -179,7 +182,7 @@ impl Plane {
         targets: u32,
         kind: StatusKind,
         step: u64,
-    ) -> Result<Vec<(Role, Status)>, (RunError, Vec<(Role, Status)>)> {
+    ) -> Result<Statuses, (RunError, Statuses)> {
         let wait = if kind == StatusKind::Ready { self.setup_timeout } else { self.timeout };
         let mut pending = targets;
         let mut got = Vec::new();
@@ -192,10 +195,10 @@ impl Plane {
                 wait,
                 || {
                     for (r, sub, _) in status.iter() {
-                        if pending & bit(*r) != 0 {
-                            if let Some(s) = sub.receive()? {
-                                return Ok(Some((*r, s)));
-                            }
+                        if pending & bit(*r) != 0
+                            && let Some(s) = sub.receive()?
+                        {
+                            return Ok(Some((*r, s)));
                         }
                     }
                     Ok(None)

@@ -69,7 +69,7 @@ fn extend_le(v: &mut Vec<u8>, payload: &[f64]) {
 
 /// Inverse of [`field_bytes`].
 pub fn parse_field_bytes(b: &[u8]) -> Option<(FieldHeader, Vec<f64>)> {
-    if b.len() < 32 || (b.len() - 32) % 8 != 0 {
+    if b.len() < 32 || !(b.len() - 32).is_multiple_of(8) {
         return None;
     }
     let u64_at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().unwrap());

@@ -36,7 +36,7 @@ impl CouplingGrid {
             if c.len() < min_len || w.len() != c.len() {
                 return Err(ParamError::new(key, c.len(), format!(">= {min_len} nodes with one weight each")));
             }
-            if let Some(i) = (1..c.len()).find(|&i| !(c[i] > c[i - 1]) || !c[i].is_finite()) {
+            if let Some(i) = (1..c.len()).find(|&i| !c[i].is_finite() || c[i] <= c[i - 1]) {
                 return Err(ParamError::new(format!("{key}[{i}]"), c[i], "finite and strictly increasing"));
             }
             if let Some(i) = w.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
@@ -47,10 +47,10 @@ impl CouplingGrid {
         increasing("x", &x, &wx, 2)?;
         increasing("y", &y, &wy, 2)?;
         increasing("z", &z, &wz, 2)?;
-        if !(lx > x[x.len() - 1] - x[0]) {
+        if !lx.is_finite() || lx <= x[x.len() - 1] - x[0] {
             return Err(ParamError::new("lx", lx, format!("> x extent {}", x[x.len() - 1] - x[0])));
         }
-        if !(ly > y[y.len() - 1] - y[0]) {
+        if !ly.is_finite() || ly <= y[y.len() - 1] - y[0] {
             return Err(ParamError::new("ly", ly, format!("> y extent {}", y[y.len() - 1] - y[0])));
         }
         Ok(Self { x, y, z, wx, wy, wz, lx, ly })

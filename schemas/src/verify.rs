@@ -47,6 +47,19 @@ pub fn log_slope(x: &[f64], y: &[f64]) -> f64 {
     linear_fit(&lx, &ly).1
 }
 
+/// The rows as an aligned table.
+pub fn table(rows: &[Row]) -> String {
+    let mut s =
+        format!("{:<30} {:<58} {:>13} {:>13} {:>10} pass\n", "case", "quantity", "measured", "reference", "tolerance");
+    for r in rows {
+        s += &format!(
+            "{:<30} {:<58} {:>13.6e} {:>13.6e} {:>10.3e} {}\n",
+            r.case, r.quantity, r.measured, r.reference, r.tolerance, r.pass
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -60,17 +73,4 @@ mod tests {
         assert!((log_slope(&h, &e) - 3.0).abs() < 1e-12);
         assert!(Row::at_least("c", "q", 2.0, 1.5).pass && !Row::at_least("c", "q", 1.0, 1.5).pass);
     }
-}
-
-/// The rows as an aligned table.
-pub fn table(rows: &[Row]) -> String {
-    let mut s =
-        format!("{:<30} {:<58} {:>13} {:>13} {:>10} pass\n", "case", "quantity", "measured", "reference", "tolerance");
-    for r in rows {
-        s += &format!(
-            "{:<30} {:<58} {:>13.6e} {:>13.6e} {:>10.3e} {}\n",
-            r.case, r.quantity, r.measured, r.reference, r.tolerance, r.pass
-        );
-    }
-    s
 }

@@ -284,7 +284,12 @@ impl Shell<'_> {
         if let (Some(state), true) = (&self.state, flags & PUBLISH_STATE != 0) {
             let solver = &*self.solver;
             let n = state.len() / schemas::solver::STATE_LAYOUT.len();
-            state.send_with(header(n), |p| Ok::<(), ()>(solver.write_state(p)))?.expect("infallible fill");
+            state
+                .send_with(header(n), |p| {
+                    solver.write_state(p);
+                    Ok::<(), ()>(())
+                })?
+                .expect("infallible fill");
         }
         if let (Some(bed), true) = (&self.bed, flags & PUBLISH_BED != 0) {
             let solver = &mut *self.solver;
@@ -293,7 +298,11 @@ impl Shell<'_> {
                 Role::Particle => schemas::solver::BED_LAYOUT.len(),
             };
             let n = bed.len() / layout;
-            bed.send_with(header(n), |p| Ok::<(), ()>(solver.write_bed_stats(p)))?.expect("infallible fill");
+            bed.send_with(header(n), |p| {
+                solver.write_bed_stats(p);
+                Ok::<(), ()>(())
+            })?
+            .expect("infallible fill");
         }
         let Some(output) = &self.output else {
             return Ok(());

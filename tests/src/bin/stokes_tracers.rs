@@ -227,7 +227,7 @@ fn run() -> Result<()> {
         .cloned()
         .context("the scene has no [external_particles.settings] table")?;
     let p: Params = section.try_into().context("[external_particles.settings]")?;
-    if !(p.tau > 0.0) || p.n == 0 {
+    if !p.tau.is_finite() || p.tau <= 0.0 || p.n == 0 {
         bail!("[external_particles.settings]: tau must be > 0 and n >= 1 (tau = {}, n = {})", p.tau, p.n);
     }
     let two_way = scene.get("coupling").and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
