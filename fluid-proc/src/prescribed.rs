@@ -137,17 +137,7 @@ impl CoupledSolver for PrescribedFlow {
         Some(&self.grid)
     }
     fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
-        if grid == self.grid {
-            Ok(())
-        } else {
-            Err(SolverError::new(
-                0,
-                "grid",
-                u64::MAX,
-                f64::NAN,
-                "the fluid side owns the grid; a different one was offered",
-            ))
-        }
+        schemas::solver::accept_own_grid(&self.grid, &grid, 0)
     }
     fn advance(&mut self, _step: u64, _t: f64, _dt: f64, _input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
         let mut d = Diagnostics::default();

@@ -66,6 +66,21 @@ impl SolverError {
     }
 }
 
+/// `set_grid` of a solver that owns its grid (the fluid side): accepts only its own grid.
+pub fn accept_own_grid(own: &CouplingGrid, offered: &CouplingGrid, step: u64) -> Result<(), SolverError> {
+    if offered == own {
+        Ok(())
+    } else {
+        Err(SolverError::new(
+            step,
+            "grid",
+            u64::MAX,
+            f64::NAN,
+            "the fluid owns the coupling grid; a different one was offered",
+        ))
+    }
+}
+
 /// A solver core as a coupled process sees it.
 pub trait CoupledSolver {
     fn role(&self) -> Role;
