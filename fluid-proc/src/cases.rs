@@ -214,6 +214,7 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
         bottom: WallBc::FreeSlip,
         top: WallBc::FreeSlip,
         bdf_order: 3,
+        source_order: 3,
         dealias: false,
         forcing: Forcing::PressureGradient { g: [0.0; 3] },
         initial: Initial::Rest,

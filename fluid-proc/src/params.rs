@@ -114,6 +114,12 @@ pub struct FluidParams {
     pub top: WallBc,
     /// BDF/EXT order k = 1..=3 (default 3).
     pub bdf_order: usize,
+    /// Time order of the divergence source Q = −(1/φ_f) Dφ_f/Dt (eq. 42), 1..=bdf_order
+    /// (default 1): 1 = (φ_f^{n+1} − φ_f^n)/Δt + u^n·∇φ_f, k > 1 = BDFk of φ_f with the EXTk
+    /// velocity. Q acts with an O(1) gain per step whatever Δt, and the extrapolation
+    /// weights of k > 1 make particle-coupled packed beds blow up in a few tens of steps;
+    /// k > 1 is for smooth prescribed φ_f (temporal convergence studies).
+    pub source_order: usize,
     /// Splitting (default pn_pn).
     pub splitting: Splitting,
     /// 3/2 over-integration of the convective term (default true).
@@ -151,6 +157,7 @@ impl Default for FluidParams {
             bottom: WallBc::NoSlip,
             top: WallBc::FreeSlip,
             bdf_order: 3,
+            source_order: 1,
             splitting: Splitting::PnPn,
             dealias: true,
             forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
@@ -207,6 +214,7 @@ impl FluidParams {
         }
         check::int_in("order", self.order as i64, ORDER_MIN as i64, ORDER_MAX as i64)?;
         check::int_in("bdf_order", self.bdf_order as i64, 1, 3)?;
+        check::int_in("source_order", self.source_order as i64, 1, self.bdf_order as i64)?;
         check::in_left_open("cfl_max", self.cfl_max, 0.0, 2.0)?;
         check::int_in("threads", self.threads as i64, 1, 1024)?;
         check::in_left_open("pcg_tol", self.pcg_tol, 0.0, 1.0)?;

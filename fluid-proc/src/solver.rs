@@ -12,7 +12,14 @@
 //!    (∇q, ∇p) = (∇q, R) + c_0 (q, Q).
 //! 3. Velocity: (c_0 W + ν K) u^{n+1} = W (F* + H − ∇p), with the wall conditions.
 //!
-//! Q uses Dφ_f/Dt = Σ c_j φ_f^{n+1−j} + u*·∇φ_f^{n+1} (the BDF formula of the issue).
+//! Q uses Dφ_f/Dt of order m = `source_order` (default 1): (φ_f^{n+1} − φ_f^n)/Δt +
+//! u^n·∇φ_f^{n+1}; for m > 1 the BDFm formula of φ_f and the EXTm velocity. Q is an explicit
+//! source whose response is O(1) per step whatever Δt: the projection turns u·∇φ_f/φ_f into
+//! a velocity of the same size, and the pressure c_0 Q moves the light particles of a bed by
+//! an amount ∝ Q, hence ∂φ_f/∂t ∝ Q. With the EXT3 weights (3, −3, 1) on u or the BDF3
+//! history (−3, 3/2, −1/3) on φ_f these per-step loops grow on the mesh-scale φ_f of a packed
+//! bed (two-way runs blew up in 20–40 steps for any Δt); with m = 1 they do not. The price is
+//! an O(Δt) error in Q alone.
 
 use crate::bdf::{bdf, ext};
 use crate::dealias::Dealias;
@@ -361,13 +368,30 @@ impl FluidSolver {
             }
         }
 
-        // Q = −(1/φ_f) Dφ_f/Dt (eq. 42)
+        // Q = −(1/φ_f) Dφ_f/Dt (eq. 42), of order m = source_order (module notes): the
+        // velocity of u·∇φ_f is u^n for m = 1, u* for m = k, else the EXTm extrapolation
+        let m = self.cfg.params.source_order.min(k);
+        let u_src = match (coupling.is_some(), m) {
+            (false, _) => None,
+            (true, 1) => Some(st.u.clone()),
+            (true, m) if m == k => None, // u* itself
+            (true, m) => {
+                let em = ext(&tau[1..m + 1], t_new);
+                let mut v = zeros3(n);
+                for d in 0..3 {
+                    for j in 0..m {
+                        axpy(&mut v[d], em[j], &u_at(j)[d]);
+                    }
+                }
+                Some(v)
+            }
+        };
         let mut tmp = vec![0.0; n];
         let q = coupling.as_ref().map(|cp| {
             if self.state.phi_hist.is_empty() {
                 self.state.phi_hist.push(cp.phi_f.to_vec());
             }
-            let kp = k.min(self.state.phi_hist.len());
+            let kp = m.min(self.state.phi_hist.len());
             let cph = if kp == k { c.clone() } else { bdf(&tau[..kp + 1]) };
             let mut dphi: Vec<f64> = cp.phi_f.iter().map(|v| cph[0] * v).collect();
             for j in 0..kp {
@@ -375,8 +399,9 @@ impl FluidSolver {
             }
             let mut g = zeros3(n);
             self.ops.grad(cp.phi_f, &mut g);
+            let uc = u_src.as_ref().unwrap_or(&ustar);
             for d in 0..3 {
-                dphi.par_iter_mut().zip(ustar[d].par_iter().zip(g[d].par_iter())).for_each(|(q, (u, g))| *q += u * g);
+                dphi.par_iter_mut().zip(uc[d].par_iter().zip(g[d].par_iter())).for_each(|(q, (u, g))| *q += u * g);
             }
             dphi.par_iter_mut().zip(cp.phi_f.par_iter()).for_each(|(q, phi)| *q = -*q / phi);
             dphi
