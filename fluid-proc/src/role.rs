@@ -133,17 +133,7 @@ impl CoupledSolver for FluidRole {
     }
 
     fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
-        if grid == self.grid {
-            Ok(())
-        } else {
-            Err(SolverError::new(
-                self.solver.state.step,
-                "grid",
-                u64::MAX,
-                f64::NAN,
-                "the fluid owns the coupling grid; a different grid was offered",
-            ))
-        }
+        schemas::solver::accept_own_grid(&self.grid, &grid, self.solver.state.step)
     }
 
     fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
@@ -229,5 +219,32 @@ impl CoupledSolver for FluidRole {
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
         self.solver.restore(bytes).map_err(|e| solver_error(self.solver.state.step, e))
+    }
+
+    /// `bed/fluid` (two-way only: the fluid knows φ): z_b, τ_xz, u, w on the x–y nodes.
+    fn bed_stats_len(&self) -> usize {
+        if self.two_way { schemas::solver::FLUID_BED_LAYOUT.len() * self.grid.nx() * self.grid.ny() } else { 0 }
+    }
+
+    /// z_b is the φ = 0.1 crossing of the φ of the last step (φ_f history, so that a
+    /// restored run gives the same), no particles before the first step.
+    fn write_bed_stats(&mut self, out: &mut [f64]) {
+        let m = self.grid.nx() * self.grid.ny();
+        let phi: Vec<f64> = match self.solver.state.phi_hist.first() {
+            Some(phi_f) => phi_f.iter().map(|v| 1.0 - v).collect(),
+            None => vec![0.0; self.grid.n_nodes()],
+        };
+        let zb = self.grid.level_crossing(&phi, 0.1);
+        out[..m].copy_from_slice(&zb);
+        match self.bed_fields(&zb) {
+            Ok(b) => {
+                for (c, v) in [&b.tau_xz, &b.u, &b.w].into_iter().enumerate() {
+                    out[(1 + c) * m..(2 + c) * m].copy_from_slice(v);
+                }
+            }
+            // z_b lies in [z0, z1] by construction; should the evaluation still fail, the
+            // sample says so rather than carrying stale numbers.
+            Err(_) => out[m..].fill(f64::NAN),
+        }
     }
 }
