@@ -10,10 +10,7 @@ use std::time::{Duration, Instant};
 #[test]
 fn coupled_run_records_every_stream_at_every_step() {
     let dir = scratch("record");
-    let scene = write(&dir, "scene.toml", &tracer_scene(30, "sequential", 0.02));
-    let out = dir.join("out");
-    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    let out = run_ok(&dir, "out", &tracer_scene(30, "sequential", 0.02));
     let json: serde_json::Value =
         serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[out.join("run.mcap").to_str().unwrap()])).unwrap();
     let steps = |t: &str| -> Vec<u64> {
@@ -47,10 +44,7 @@ fn coupled_run_records_every_stream_at_every_step() {
 #[test]
 fn replay_reproduces_both_solvers_and_catches_a_changed_parameter() {
     let dir = scratch("replay");
-    let scene = write(&dir, "scene.toml", &tracer_scene(25, "sequential", 0.02));
-    let out = dir.join("out");
-    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    let out = run_ok(&dir, "out", &tracer_scene(25, "sequential", 0.02));
     let mcap = out.join("run.mcap");
     let tracers = tracers();
     let o =
@@ -79,10 +73,7 @@ fn replay_reproduces_both_solvers_and_catches_a_changed_parameter() {
 #[test]
 fn replay_reproduces_the_sem_fluid_bit_for_bit() {
     let dir = scratch("replay-sem");
-    let scene = write(&dir, "scene.toml", &sem_tracer_scene(12));
-    let out = dir.join("out");
-    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    let out = run_ok(&dir, "out", &sem_tracer_scene(12));
     let mcap = out.join("run.mcap");
     let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "fluid"]);
     assert!(o.status.success(), "fluid replay: {}", text(&o));
@@ -169,10 +160,7 @@ fn restart_from_a_checkpoint_continues_bit_for_bit() {
 #[test]
 fn export_writes_vtk_that_vtk_reads() {
     let dir = scratch("vtk");
-    let scene = write(&dir, "scene.toml", &tracer_scene(3, "sequential", 0.02));
-    let out = dir.join("out");
-    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    let out = run_ok(&dir, "out", &tracer_scene(3, "sequential", 0.02));
     let vtk = dir.join("vtk");
     let o = run_coupler(&["export", out.join("run.mcap").to_str().unwrap(), "--vtk", vtk.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
@@ -202,10 +190,7 @@ print(*g.GetDimensions(), repr(g.GetPointData().GetArray("u").GetTuple3(700)[0])
 #[test]
 fn dem_replay_swap_and_analysis() {
     let dir = scratch("dem");
-    let scene = write(&dir, "scene.toml", &dem_scene(12, "EL3"));
-    let out = dir.join("out");
-    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", text(&o));
+    let out = run_ok(&dir, "out", &dem_scene(12, "EL3"));
     let mcap = out.join("run.mcap");
     // The DEM (particle-proc's core in the coupler's particle role) replays bit for bit …
     let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "particle"]);

@@ -109,6 +109,16 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// Writes `body` as `DIR/NAME.toml`, runs it into `DIR/NAME` and asserts success; returns
+/// the output directory.
+pub fn run_ok(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let scene = write(dir, &format!("{name}.toml"), body);
+    let out = dir.join(name);
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{name}: {}", text(&o));
+    out
+}
+
 pub fn run_coupler(args: &[&str]) -> Output {
     Command::new(coupler()).args(args).output().expect("coupler starts")
 }
