@@ -24,8 +24,72 @@
 //! `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of PHYSICS.md (rolling
 //! friction never reverses ω_Δ within a step). Their instantaneous values for the next
 //! position update are these impulses over Δt.
+//!
+//! **Matched spring and dashpot.** For a contact in touch during whole steps, the scheme is a
+//! linear two-step map of (δ, Δt δ̇) whose eigenvalues differ from the exact
+//! `exp((−ζ ± i√(1−ζ²)) ω Δt)` by O(Δt²) — a damping exponent ζπ/√(1−ζ²) = 3.0 off by a few per
+//! cent at e_n = 0.05, 10 steps per contact, is a 10 % error in e_n. [`Spring::matched`]
+//! chooses the k and η the integrator uses so that the map's trace and determinant equal the
+//! exact ones: the decay and the phase per step are then those of eq. 30 for any Δt, and the
+//! contact constants differ from (k_c, eq. 32) by O(Δt²) (a few per cent at t_c/Δt = 10), so
+//! the scheme still converges to the continuous model. This is the damped-oscillator form of
+//! the frequency matching of Verlet (k' = 4 m sin²(ωΔt/2)/Δt², recovered for ζ = 0).
+//!
+//! **Onset.** The dashpot force jumps to η_n δ̇ at first touch. A pair apart at the end of a
+//! step that will touch during the next one (free-flight prediction) contributes to the next
+//! position update the force that moves it as the exact contact would over the part of the
+//! step in touch, `(2/Δt²) ∫ (t_{n+1} − t) F(t) dt` ([`ContactLaw::drift_force`]); without it
+//! the position lags by O(Δt² η_n δ̇/m) and the restitution at e_n = 0.05 and 10 steps per
+//! contact varies by 9 % with the phase of the onset. Together: within 0.6 % for e_n ∈
+//! [0.05, 0.99] at 10 steps per contact, every onset phase (VERIFICATION.md).
 
 use crate::vec3::*;
+
+/// Spring stiffness and dashpot coefficient of one contact, as the integrator uses them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Spring {
+    pub k: f64,
+    pub eta: f64,
+}
+
+impl Spring {
+    /// eq. 30 with eq. 32: k_c and η_n = 2ζ√(k_c m_eff).
+    pub fn exact(k: f64, m_eff: f64, zeta: f64) -> Self {
+        Self { k, eta: 2.0 * zeta * (k * m_eff).sqrt() }
+    }
+
+    /// The constants that make one step of the integrator map a contact's (δ, Δt δ̇) with
+    /// the exact eigenvalues of eq. 30 (module doc). With K = k Δt²/m_eff and C = η Δt/m_eff,
+    /// the map has trace 2 − K − C + C²/2 + KC/4 and determinant 1 − C + C²/2 − KC/4; equal
+    /// to T = 2 e^{−ζωΔt} cos(ω_d Δt) and D = e^{−2ζωΔt} when
+    /// `−C³ + 4C² + (T + D − 7) C + 4 − 4D = 0` and `K = 3 − 2C + C² − (T + D)`, solved by
+    /// Newton from the exact C. Falls back to [`exact`](Self::exact) for Δt = 0 or when no
+    /// root with 0 ≤ C < 2, 0 < K < 4 is found (fewer than ≈ 2 steps per contact).
+    pub fn matched(k: f64, m_eff: f64, zeta: f64, dt: f64) -> Self {
+        let exact = Self::exact(k, m_eff, zeta);
+        let w = (k / m_eff).sqrt() * dt;
+        if !(w > 0.0 && w.is_finite() && zeta < 1.0) {
+            return exact;
+        }
+        let t = 2.0 * (-zeta * w).exp() * (w * (1.0 - zeta * zeta).sqrt()).cos();
+        let d = (-2.0 * zeta * w).exp();
+        let mut c = 2.0 * zeta * w;
+        for _ in 0..50 {
+            let f = -c * c * c + 4.0 * c * c + (t + d - 7.0) * c + 4.0 - 4.0 * d;
+            let df = -3.0 * c * c + 8.0 * c + t + d - 7.0;
+            let step = f / df;
+            c -= step;
+            if step.abs() <= 1e-15 * c.abs().max(1e-300) {
+                break;
+            }
+        }
+        let kk = 3.0 - 2.0 * c + c * c - (t + d);
+        if !(c >= 0.0 && c < 2.0 && kk > 0.0 && kk < 4.0 && c.is_finite() && kk.is_finite()) {
+            return exact;
+        }
+        Self { k: kk * m_eff / (dt * dt), eta: c * m_eff / dt }
+    }
+}
 
 /// Coefficients of the collision model.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,11 +148,11 @@ pub struct Pair {
     pub r1: V3,
     /// Sum of radii (for a wall: the radius of `i`).
     pub reach: f64,
-    /// Reduced mass m_i m_j/(m_i + m_j) (wall: m_i), reduced inertia, rolling radius r_ij.
-    pub m_eff: f64,
+    /// Spring and dashpot for the reduced mass m_i m_j/(m_i + m_j) (wall or fixed partner:
+    /// m_i), reduced inertia, rolling radius r_ij.
+    pub spring: Spring,
     pub i_red: f64,
     pub r_roll: f64,
-    pub zeta: f64,
 }
 
 /// `∫ δ⁺ dt` over a step of length `dt` with δ linear between `d0` and `d1`, and the fraction
@@ -118,8 +182,7 @@ impl ContactLaw {
         if d0 <= 0.0 && d1 <= 0.0 {
             return 0.0;
         }
-        let k = self.k;
-        let eta = 2.0 * pair.zeta * (k * pair.m_eff).sqrt(); // eq. 32, η_t = η_n
+        let Spring { k, eta } = pair.spring; // eq. 32, η_t = η_n
         let n1 = scale(pair.r1, 1.0 / dist1); // eq. 25
         let nm = add(scale(pair.r0, 1.0 / dist0), n1);
         let nm = scale(nm, 1.0 / norm(nm));
@@ -165,19 +228,26 @@ impl ContactLaw {
         d1.max(0.0)
     }
 
-    /// Instantaneous normal force on `i` (eq. 30) at separation `r` (from `i` to its partner)
-    /// and relative velocity `v_ij` = v_i − v_j; evaluated with the end-of-step velocities, which
-    /// keeps the dashpot stable in dense packings.
+    /// Normal force on `i` (eq. 30) for the next position update, at separation `r` (from
+    /// `i` to its partner) and relative velocity `v_ij` = v_i − v_j, evaluated with the
+    /// end-of-step velocities (which keeps the dashpot stable in dense packings). A pair apart
+    /// but closing so fast that it touches within the next step `dt` gets the onset force of
+    /// the module doc: with approach speed u, gap g and s = dt − g/u the time in touch,
+    /// `(2/dt²) ∫₀ˢ (s − σ)(k u σ + η u) dσ = (2/dt²)(k u s³/6 + η u s²/2)`.
     #[inline(always)]
-    pub fn normal_force(&self, r: V3, reach: f64, m_eff: f64, zeta: f64, v_ij: V3) -> V3 {
+    pub fn drift_force(&self, r: V3, reach: f64, s: Spring, v_ij: V3, dt: f64) -> V3 {
         let dist = norm(r);
         let d = reach - dist;
-        if d <= 0.0 {
+        let n = scale(r, 1.0 / dist);
+        let u = dot(v_ij, n);
+        if d > 0.0 {
+            return scale(n, -(s.k * d + s.eta * u));
+        }
+        if u <= 0.0 || -d >= u * dt {
             return [0.0; 3];
         }
-        let n = scale(r, 1.0 / dist);
-        let eta = 2.0 * zeta * (self.k * m_eff).sqrt();
-        scale(n, -(self.k * d + eta * dot(v_ij, n)))
+        let t = dt + d / u;
+        scale(n, -(2.0 / (dt * dt)) * u * t * t * (s.k * t / 6.0 + 0.5 * s.eta))
     }
 }
 
@@ -204,5 +274,64 @@ mod tests {
             assert!((back - e).abs() < 1e-14, "{e}: {back}");
         }
         assert_eq!(damping_ratio(1.0), 0.0);
+    }
+
+    #[test]
+    fn matched_spring_gives_the_exact_eigenvalues_per_step() {
+        // the in-contact map of (δ, Δt δ̇) (module doc) with the matched constants
+        let map = |s: Spring, m: f64, dt: f64| {
+            let (kk, c) = (s.k * dt * dt / m, s.eta * dt / m);
+            let tr = 2.0 - kk - c + 0.5 * c * c + 0.25 * kk * c;
+            let det = 1.0 - c + 0.5 * c * c - 0.25 * kk * c;
+            (tr, det)
+        };
+        for e in [0.05f64, 0.3, 0.7, 0.99] {
+            let z = damping_ratio(e);
+            for steps in [10.0, 20.0, 80.0] {
+                let (k, m) = (3.0e3f64, 0.7);
+                let w = (k / m).sqrt();
+                let dt = std::f64::consts::PI / (w * (1.0 - z * z).sqrt()) / steps;
+                let s = Spring::matched(k, m, z, dt);
+                let (tr, det) = map(s, m, dt);
+                let tr_exact = 2.0 * (-z * w * dt).exp() * (w * dt * (1.0 - z * z).sqrt()).cos();
+                let det_exact = (-2.0 * z * w * dt).exp();
+                assert!((tr - tr_exact).abs() < 1e-13 && (det - det_exact).abs() < 1e-13, "{e} {steps}");
+                // an O(Δt²) change of eq. 30–32's constants
+                let ex = Spring::exact(k, m, z);
+                assert!((s.k / ex.k - 1.0).abs() < 2.0 / steps / steps * 10.0, "{e} {steps}: {s:?} {ex:?}");
+            }
+        }
+        // ζ = 0: Verlet's frequency matching k' = 4 m sin²(ωΔt/2)/Δt²
+        let (k, m, dt) = (2.0f64, 0.5, 0.3);
+        let s = Spring::matched(k, m, 0.0, dt);
+        let verlet = 4.0 * m * (0.5 * (k / m).sqrt() * dt).sin().powi(2) / (dt * dt);
+        assert!((s.k - verlet).abs() < 1e-13 && s.eta == 0.0, "{s:?} vs {verlet}");
+        assert_eq!(Spring::matched(k, m, 0.3, 0.0), Spring::exact(k, m, 0.3));
+    }
+
+    #[test]
+    fn drift_force_includes_the_onset_within_the_next_step() {
+        let law = ContactLaw {
+            k: 1.0,
+            zeta: 0.0,
+            zeta_wall: 0.0,
+            mu: 0.0,
+            rolling: 0.0,
+            tangential: false,
+            rolling_on: false,
+            rotation: false,
+        };
+        let s = Spring { k: 2.0, eta: 3.0 };
+        // gap 0.1, closing at u = 1, dt = 0.4: in touch for t = 0.3 of the step
+        let f = law.drift_force([1.1, 0.0, 0.0], 1.0, s, [1.0, 0.0, 0.0], 0.4);
+        let t: f64 = 0.3;
+        let expect = -(2.0 / 0.16) * (2.0 * t.powi(3) / 6.0 + 3.0 * t * t / 2.0);
+        assert!((f[0] - expect).abs() < 1e-13 && f[1] == 0.0 && f[2] == 0.0, "{f:?} vs {expect}");
+        // apart, opening, or too far to touch within the step: nothing
+        assert_eq!(law.drift_force([1.1, 0.0, 0.0], 1.0, s, [-1.0, 0.0, 0.0], 0.4), [0.0; 3]);
+        assert_eq!(law.drift_force([1.5, 0.0, 0.0], 1.0, s, [1.0, 0.0, 0.0], 0.4), [0.0; 3]);
+        // in touch: eq. 30
+        let f = law.drift_force([0.9, 0.0, 0.0], 1.0, s, [0.5, 0.0, 0.0], 0.4);
+        assert!((f[0] + (2.0 * 0.1 + 3.0 * 0.5)).abs() < 1e-13);
     }
 }

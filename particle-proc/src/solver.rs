@@ -15,7 +15,7 @@
 //! Parallel loops are gathers per particle with a fixed summation order (neighbour rows are
 //! sorted by index), so 1 and N threads give bit-identical trajectories.
 
-use crate::contact::{Body, ContactLaw, ContactSum, Pair, damping_ratio};
+use crate::contact::{Body, ContactLaw, ContactSum, Pair, Spring, damping_ratio};
 use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
 use crate::error::{DemError, StepError};
 use crate::hydro::{C_M, Hydro, HydroForce, Sample};
@@ -87,12 +87,26 @@ pub struct Timings {
     pub integrate: std::time::Duration,
 }
 
+/// Spring and dashpot constants of every contact, matched to the step length (see
+/// [`Spring::matched`]); recomputed when the step length or the neighbour list changes.
+#[derive(Debug, Clone, Default)]
+struct Springs {
+    dt: f64,
+    builds: u64,
+    /// Mobile particles of one mass: mobile pairs, pairs with a fixed particle and walls.
+    uniform: Option<[Spring; 3]>,
+    /// Otherwise per neighbour-list entry, and per particle for the walls.
+    entry: Vec<Spring>,
+    wall: Vec<Spring>,
+}
+
 pub struct Dem {
     pub cfg: Config,
     pub p: Particles,
     law: ContactLaw,
     hydro: Hydro,
     nl: NeighborList,
+    springs: Springs,
     pool: rayon::ThreadPool,
     /// Translational inertia (β + C_m) V_p (C_m only with added mass), rotational I_p, body force.
     mass: Vec<f64>,
@@ -222,6 +236,7 @@ impl Dem {
             law,
             hydro,
             nl: NeighborList::new(skin),
+            springs: Springs { dt: f64::NAN, ..Default::default() },
             pool,
             mass,
             mass_phys,
@@ -311,7 +326,8 @@ impl Dem {
         let dom = &self.cfg.domain;
         let ri = 0.5 * p.d[i];
         let bi = self.body_of(i, ri);
-        for &j in self.nl.neighbors(i) {
+        let first = self.nl.start[i] as usize;
+        for (e, &j) in self.nl.neighbors(i).iter().enumerate() {
             let j = j as usize;
             let rj = 0.5 * p.d[j];
             let (r0, r1) =
@@ -325,10 +341,9 @@ impl Dem {
                 r0,
                 r1,
                 reach: ri + rj,
-                m_eff: bi.m * bj.m / (bi.m + bj.m),
+                spring: self.pair_spring(first + e, j),
                 i_red: if p.fixed[j] { bi.inertia } else { bi.inertia * bj.inertia / (bi.inertia + bj.inertia) },
                 r_roll: p.d[i] * p.d[j] / (2.0 * (p.d[i] + p.d[j])),
-                zeta: self.law.zeta,
             };
             let ov = self.law.add(&pair, &bi, &bj, dt, &mut acc);
             acc.max_overlap = acc.max_overlap.max(ov / p.d[i].min(p.d[j]));
@@ -349,45 +364,115 @@ impl Dem {
             if r0[2].abs() >= ri && r1[2].abs() >= ri {
                 continue;
             }
-            let pair = Pair { r0, r1, reach: ri, m_eff: bi.m, i_red: bi.inertia, r_roll: ri, zeta: self.law.zeta_wall };
+            let pair = Pair { r0, r1, reach: ri, spring: self.wall_spring(i), i_red: bi.inertia, r_roll: ri };
             let ov = self.law.add(&pair, &bi, &wall, dt, &mut acc);
             acc.max_overlap = acc.max_overlap.max(ov / p.d[i]);
         }
         acc
     }
 
-    /// Instantaneous normal contact force on `i` at the current positions and velocities.
-    fn normal_force_of(&self, i: usize) -> V3 {
+    /// Normal contact force on `i` for the next position update at the current positions and
+    /// velocities, onset forces of pairs closing within `dt` included
+    /// ([`ContactLaw::drift_force`]); `v_max` bounds every particle's speed.
+    fn drift_force_of(&self, i: usize, dt: f64, v_max: f64) -> V3 {
         let p = &self.p;
         if p.fixed[i] {
             return [0.0; 3];
         }
         let dom = &self.cfg.domain;
+        let reach_add = 2.0 * v_max * dt;
+        let first = self.nl.start[i] as usize;
         let mut f = [0.0; 3];
-        for &j in self.nl.neighbors(i) {
+        for (e, &j) in self.nl.neighbors(i).iter().enumerate() {
             let j = j as usize;
             let r = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
             let reach = 0.5 * (p.d[i] + p.d[j]);
-            if dot(r, r) >= reach * reach {
+            if dot(r, r) >= (reach + reach_add) * (reach + reach_add) {
                 continue;
             }
-            let (mi, mj) = (self.mass_phys[i], self.mass_phys[j]);
-            f = add(f, self.law.normal_force(r, reach, mi * mj / (mi + mj), self.law.zeta, sub(p.v[i], p.v[j])));
+            f = add(f, self.law.drift_force(r, reach, self.pair_spring(first + e, j), sub(p.v[i], p.v[j]), dt));
         }
         let ri = 0.5 * p.d[i];
         for r in [[0.0, 0.0, dom.z0 - p.x[i][2]], [0.0, 0.0, dom.z1 - p.x[i][2]]] {
-            f = add(f, self.law.normal_force(r, ri, self.mass_phys[i], self.law.zeta_wall, p.v[i]));
+            if r[2].abs() < ri + v_max * dt {
+                f = add(f, self.law.drift_force(r, ri, self.wall_spring(i), p.v[i], dt));
+            }
         }
         f
     }
 
-    /// Adds the instantaneous normal contact forces (after the velocity update) to the stored
-    /// contact forces and recomputes a, α.
+    /// Contact constants of neighbour-list entry `e` (partner `j`).
+    #[inline(always)]
+    fn pair_spring(&self, e: usize, j: usize) -> Spring {
+        match &self.springs.uniform {
+            Some(u) => u[self.p.fixed[j] as usize],
+            None => self.springs.entry[e],
+        }
+    }
+
+    #[inline(always)]
+    fn wall_spring(&self, i: usize) -> Spring {
+        match &self.springs.uniform {
+            Some(u) => u[2],
+            None => self.springs.wall[i],
+        }
+    }
+
+    /// Matches the contact constants to a step `dt` (no-op when neither `dt` nor the list
+    /// changed). The reduced mass of a pair with a fixed particle is the mobile one's mass
+    /// (the fixed particle does not move; LAMMPS does the same for frozen atoms).
+    fn match_springs(&mut self, dt: f64) {
+        let sp = &self.springs;
+        let uniform_ok = sp.uniform.is_some();
+        if sp.dt.to_bits() == dt.to_bits() && (uniform_ok || sp.builds == self.nl.builds) {
+            return;
+        }
+        let (k, zeta, zeta_wall) = (self.law.k, self.law.zeta, self.law.zeta_wall);
+        let (m, fixed) = (&self.mass_phys, &self.p.fixed);
+        let mut mobile = (0..m.len()).filter(|&i| !fixed[i]).map(|i| m[i]);
+        let m0 = mobile.next().unwrap_or(1.0);
+        let uniform = mobile.all(|mi| mi == m0);
+        let m_eff = |i: usize, j: usize| if fixed[j] { m[i] } else { m[i] * m[j] / (m[i] + m[j]) };
+        self.springs = if uniform {
+            Springs {
+                dt,
+                builds: self.nl.builds,
+                uniform: Some([
+                    Spring::matched(k, 0.5 * m0, zeta, dt),
+                    Spring::matched(k, m0, zeta, dt),
+                    Spring::matched(k, m0, zeta_wall, dt),
+                ]),
+                ..Default::default()
+            }
+        } else {
+            let nl = &self.nl;
+            let entry = self.pool.install(|| {
+                (0..m.len())
+                    .into_par_iter()
+                    .with_min_len(CHUNK)
+                    .flat_map_iter(|i| {
+                        nl.neighbors(i).iter().map(move |&j| Spring::matched(k, m_eff(i, j as usize), zeta, dt))
+                    })
+                    .collect()
+            });
+            let wall = m.iter().map(|&mi| Spring::matched(k, mi, zeta_wall, dt)).collect();
+            Springs { dt, builds: self.nl.builds, uniform: None, entry, wall }
+        };
+    }
+
+    /// Adds the normal contact forces for the next position update (after the velocity
+    /// update, for a step of the matched length) to the stored contact forces and recomputes
+    /// a, α.
     fn finish_forces(&mut self, cs: &mut [ContactSum], hs: &[HydroForce]) {
         let n = self.p.len();
         let this = &*self;
-        let fnorm: Vec<V3> =
-            this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.normal_force_of(i)).collect());
+        let dt = this.springs.dt;
+        let (v, fixed) = (&this.p.v, &this.p.fixed);
+        let fnorm: Vec<V3> = this.pool.install(|| {
+            // an exact maximum: does not depend on the reduction order
+            let v_max = (0..n).into_par_iter().filter(|&i| !fixed[i]).map(|i| norm(v[i])).reduce(|| 0.0, f64::max);
+            (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.drift_force_of(i, dt, v_max)).collect()
+        });
         let rot = self.cfg.model.rotation;
         let (body, mass, inertia, fixed) = (&self.body, &self.mass, &self.inertia, &self.p.fixed);
         let (dynm, mobility) = (&mut self.dynm, &mut self.mobility);
@@ -415,6 +500,7 @@ impl Dem {
     /// fluid fields change at a coupling step): a_n, α_n and the stored hydrodynamic terms.
     pub fn prime(&mut self, fluid: &FluidSource<'_>) {
         self.rebuild_if_needed();
+        self.match_springs(if self.springs.dt.is_nan() { self.cfg.dt } else { self.springs.dt });
         self.x_old.clone_from(&self.p.x);
         self.v_pred.clone_from(&self.p.v);
         self.w_pred.clone_from(&self.p.omega);
@@ -512,6 +598,7 @@ impl Dem {
         let t0 = std::time::Instant::now();
         // 2. neighbours
         self.rebuild_if_needed();
+        self.match_springs(dt);
         let t1 = std::time::Instant::now();
         // 3. contacts and hydrodynamics
         let this = &*self;

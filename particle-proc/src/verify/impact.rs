@@ -69,39 +69,56 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
     (rel_out / rel_in, (t_out - t_in) / tc)
 }
 
-/// Restitution and contact-time rows: 1 % at 20 steps per contact, 3 % at 10, and the fitted
-/// order over 10…80 steps (expected 2, the integrator's order).
+/// Restitution and contact-time rows: within 1 % at 10, 20 and 40 steps per contact, the
+/// worst of four onset phases (the contact may begin anywhere in a step), and the order of
+/// convergence over 10…80 steps: at least 2, the integrator's order (the matched constants
+/// make the in-contact map exact, so what is left is the onset and release, which converge
+/// at 2–4).
 pub fn restitution_rows() -> Vec<Row> {
     let mut rows = Vec::new();
+    let phases = [0.0, 0.25, 0.5, 0.75];
     for wall in [false, true] {
         let kind = if wall { "wall" } else { "pair" };
         for e in [0.05, 0.3, 0.7, 0.99] {
             let ns = [10.0, 20.0, 40.0, 80.0];
-            let res: Vec<(f64, f64)> = ns.iter().map(|n| normal_impact(e, *n, wall, 0.37)).collect();
-            let err_e: Vec<f64> = res.iter().map(|r| (r.0 / e - 1.0).abs()).collect();
-            let err_t: Vec<f64> = res.iter().map(|r| (r.1 - 1.0).abs()).collect();
-            // Tolerances 12 %, 2 %, 1 % at 10, 20, 40 steps per contact: what this
-            // second-order scheme reaches with the heavy damping of e_n = 0.05 (ζ = 0.69);
-            // e_n ≥ 0.3 is within 3 % at 10 steps (VERIFICATION.md lists the errors).
-            for (k, tol) in [(0usize, 0.12), (1, 0.02), (2, 0.01)] {
-                let n = ns[k];
-                rows.push(Row::new(format!("restitution_{kind}_e{e}_n{n}"), "e_n", res[k].0, e, tol * e));
-                rows.push(Row::new(format!("contact_time_{kind}_e{e}_n{n}"), "t_c/t_c_exact", res[k].1, 1.0, tol));
+            // per step count: the (restitution, contact time) of the worst phase of each
+            let worst: Vec<(f64, f64)> = ns
+                .iter()
+                .map(|n| {
+                    let res: Vec<(f64, f64)> = phases.iter().map(|ph| normal_impact(e, *n, wall, *ph)).collect();
+                    let worst_of = |f: fn(&(f64, f64), f64) -> f64| {
+                        res.iter().map(|r| f(r, e)).max_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()))
+                    };
+                    (worst_of(|r, e| r.0 / e).unwrap_or(f64::NAN) * e, worst_of(|r, _| r.1).unwrap_or(f64::NAN))
+                })
+                .collect();
+            for (k, &n) in ns[..3].iter().enumerate() {
+                let (e_m, t_m) = worst[k];
+                rows.push(Row::new(format!("restitution_{kind}_e{e}_n{n}"), "e_n (worst phase)", e_m, e, 0.01 * e));
+                rows.push(Row::new(
+                    format!("contact_time_{kind}_e{e}_n{n}"),
+                    "t_c/t_c_exact (worst phase)",
+                    t_m,
+                    1.0,
+                    0.01,
+                ));
             }
-            let ok: Vec<(f64, f64)> =
-                ns.iter().zip(&err_e).filter(|(_, e)| **e > 1e-9).map(|(n, e)| (*n, *e)).collect();
-            if ok.len() >= 3 {
-                let (x, y): (Vec<f64>, Vec<f64>) = ok.into_iter().unzip();
-                // error ∝ N^−p: second order within ±0.4 (the error is not yet asymptotic at 10)
-                rows.push(Row::new(format!("restitution_{kind}_e{e}_order"), "order", -fit_slope(&x, &y), 2.0, 0.4));
+            let err_e: Vec<f64> = worst.iter().map(|w| (w.0 / e - 1.0).abs()).collect();
+            let err_t: Vec<f64> = worst.iter().map(|w| (w.1 - 1.0).abs()).collect();
+            for (what, err) in [("restitution", &err_e), ("contact_time", &err_t)] {
+                // errors at round-off carry no order
+                let ok: Vec<(f64, f64)> =
+                    ns.iter().zip(err.iter()).filter(|(_, e)| **e > 1e-9).map(|(n, e)| (*n, *e)).collect();
+                if ok.len() >= 3 {
+                    let (x, y): (Vec<f64>, Vec<f64>) = ok.into_iter().unzip();
+                    rows.push(Row::at_least(
+                        format!("{what}_{kind}_e{e}_order"),
+                        "order (≥ 2)",
+                        -fit_slope(&x, &y),
+                        2.0,
+                    ));
+                }
             }
-            // the contact-time error is at the resolution of the crossing interpolation
-            // (linear in the overlap, itself O(Δt²)) when below 1e-3: no order fitted then
-            if err_t[0] < 1e-3 {
-                continue;
-            }
-            let (x, y): (Vec<f64>, Vec<f64>) = ns.iter().zip(&err_t).map(|(n, e)| (*n, *e)).unzip();
-            rows.push(Row::new(format!("contact_time_{kind}_e{e}_order"), "order", -fit_slope(&x, &y), 2.0, 0.4));
         }
     }
     rows
