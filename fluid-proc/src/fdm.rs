@@ -57,6 +57,31 @@ impl Eig1d {
         let st = s.transpose().to_owned();
         Ok(Self { s, st, lam })
     }
+
+    /// The generalised eigenproblem `K S = M S Λ`, `Sᵀ M S = I`, of a dense symmetric
+    /// positive semi-definite `K` and a dense symmetric positive definite `M`, by
+    /// `S = M^{-1/2} U` with `U Λ Uᵀ = M^{-1/2} K M^{-1/2}`. Eigenvalues below 1e-10 of the
+    /// largest (the null modes of K, round-off away from 0) are set to exactly 0, so that
+    /// the solve drops them. `None` if M is not positive definite.
+    fn generalized(k: &Mat<f64>, m: &Mat<f64>) -> Result<Option<Self>, faer::linalg::evd::EvdError> {
+        let n = m.nrows();
+        let em = m.self_adjoint_eigen(Side::Lower)?;
+        let (v, sm) = (em.U(), em.S().column_vector());
+        let smax = (0..n).map(|i| sm[i]).fold(0.0, f64::max);
+        if (0..n).any(|i| !(sm[i] > 1e-14 * smax)) {
+            return Ok(None);
+        }
+        let mis = Mat::from_fn(n, n, |r, c| (0..n).map(|q| v[(r, q)] * v[(c, q)] / sm[q].sqrt()).sum::<f64>());
+        let a = &mis * k * &mis;
+        let a = Mat::from_fn(n, n, |r, c| 0.5 * (a[(r, c)] + a[(c, r)]));
+        let ea = a.self_adjoint_eigen(Side::Lower)?;
+        let s = &mis * ea.U();
+        let lam: Vec<f64> = (0..n).map(|i| ea.S().column_vector()[i]).collect();
+        let lmax = lam.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
+        let lam = lam.into_iter().map(|l| if l.abs() < 1e-10 * lmax { 0.0 } else { l }).collect();
+        let st = s.transpose().to_owned();
+        Ok(Some(Self { s, st, lam }))
+    }
 }
 
 /// Boundary conditions of one scalar in z: Dirichlet (true) or natural (false) at
@@ -76,7 +101,7 @@ pub struct Fdm {
 
 /// An eigen decomposition failed to converge (only possible for a degenerate mesh).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("fast diagonalisation: 1-D eigenproblem of axis {axis} did not converge")]
+#[error("fast diagonalisation: 1-D eigenproblem of axis {axis} did not converge (or its mass is singular)")]
 pub struct FdmError {
     pub axis: usize,
 }
@@ -91,6 +116,23 @@ impl Fdm {
         let ez = eig(2, z)?;
         let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
         Ok(Self { dims: mesh.dims(), mz: ez.lam.len(), ex: eig(0, [false; 2])?, ey: eig(1, [false; 2])?, ez, par })
+    }
+
+    /// The exact solver of a separable operator `Kx⊗My⊗Mz + Mx⊗Ky⊗Mz + Mx⊗My⊗Kz` on an
+    /// `m[0].nrows() × m[1].nrows() × m[2].nrows()` tensor grid (x fastest) from its dense
+    /// 1-D factors (K symmetric positive semi-definite, M symmetric positive definite), e.g.
+    /// the PN–PN−2 pressure operator E = D B⁻¹ Dᵀ ([`crate::pnpn2`]). [`solve`](Self::solve)
+    /// with `h0 = 0, h1 = 1` then applies its (pseudo-)inverse, the common null mode of the
+    /// three K dropped.
+    pub fn separable(k: [Mat<f64>; 3], m: [Mat<f64>; 3], threads: usize) -> Result<Self, FdmError> {
+        let eig = |d: usize| match Eig1d::generalized(&k[d], &m[d]) {
+            Ok(Some(e)) => Ok(e),
+            _ => Err(FdmError { axis: d }),
+        };
+        let [ex, ey, ez] = [eig(0)?, eig(1)?, eig(2)?];
+        let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
+        let dims = [m[0].nrows(), m[1].nrows(), m[2].nrows()];
+        Ok(Self { dims, mz: dims[2], ex, ey, ez, par })
     }
 
     /// Solve `(h1 K + h0 W) u = f` with u = 0 at the Dirichlet nodes; `f` is overwritten

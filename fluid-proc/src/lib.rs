@@ -28,6 +28,7 @@ pub mod mesh;
 pub mod ops;
 pub mod params;
 pub mod pcg;
+pub mod pnpn2;
 pub mod prescribed;
 pub mod reference;
 pub mod role;

@@ -61,33 +61,59 @@ pub fn solve(
     let mut w = vec![1.0; n];
     ops.mul_mass(&mut w, None);
     let minv: Vec<f64> = diag_k.iter().zip(&w).map(|(k, w)| 1.0 / (h1 * k + h0 * w)).collect();
-    let (mut r, mut tmp, mut ap) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut tmp = vec![0.0; n];
     mask(u, nxy, bc);
-    ops.helmholtz(u, h0, h1, &mut ap, &mut tmp);
-    mask(&mut ap, nxy, bc);
-    r.par_iter_mut().zip(rhs.par_iter().zip(ap.par_iter())).for_each(|(r, (f, a))| *r = f - a);
-    let fnorm = dot(&rhs, &rhs).sqrt().max(f64::MIN_POSITIVE);
-    let mut z: Vec<f64> = r.iter().zip(&minv).map(|(r, m)| r * m).collect();
+    let report = cg(
+        |p, ap| {
+            ops.helmholtz(p, h0, h1, ap, &mut tmp);
+            mask(ap, nxy, bc);
+        },
+        |r, z| z.par_iter_mut().zip(r.par_iter().zip(minv.par_iter())).for_each(|(z, (r, m))| *z = r * m),
+        &rhs,
+        u,
+        tol,
+        max_iter,
+    );
+    if singular {
+        let mean = ops.mesh.integrate(u) / ops.mesh.volume();
+        u.iter_mut().for_each(|v| *v -= mean);
+    }
+    report
+}
+
+/// Preconditioned conjugate gradients on a symmetric positive (semi-)definite operator:
+/// `apply(p, A p)`, `precond(r, M⁻¹ r)`; `u` holds the initial guess on entry. Stops when
+/// ‖r‖₂ / ‖f‖₂ ≤ `tol` or after `max_iter` iterations. For a singular operator `f` must be
+/// in its range (the caller projects it).
+pub fn cg(
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+    mut precond: impl FnMut(&[f64], &mut [f64]),
+    f: &[f64],
+    u: &mut [f64],
+    tol: f64,
+    max_iter: usize,
+) -> SolveReport {
+    let n = f.len();
+    let (mut r, mut ap, mut z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    apply(u, &mut ap);
+    r.par_iter_mut().zip(f.par_iter().zip(ap.par_iter())).for_each(|(r, (f, a))| *r = f - a);
+    let fnorm = dot(f, f).sqrt().max(f64::MIN_POSITIVE);
+    precond(&r, &mut z);
     let mut p = z.clone();
     let mut rz = dot(&r, &z);
     let mut report = SolveReport { iterations: 0, residual: dot(&r, &r).sqrt() / fnorm };
     while report.residual > tol && report.iterations < max_iter {
-        ops.helmholtz(&p, h0, h1, &mut ap, &mut tmp);
-        mask(&mut ap, nxy, bc);
+        apply(&p, &mut ap);
         let alpha = rz / dot(&p, &ap);
         u.par_iter_mut().zip(p.par_iter()).for_each(|(u, p)| *u += alpha * p);
         r.par_iter_mut().zip(ap.par_iter()).for_each(|(r, a)| *r -= alpha * a);
-        z.par_iter_mut().zip(r.par_iter().zip(minv.par_iter())).for_each(|(z, (r, m))| *z = r * m);
+        precond(&r, &mut z);
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
         p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| *p = z + beta * *p);
         report.iterations += 1;
         report.residual = dot(&r, &r).sqrt() / fnorm;
-    }
-    if singular {
-        let mean = ops.mesh.integrate(u) / ops.mesh.volume();
-        u.iter_mut().for_each(|v| *v -= mean);
     }
     report
 }
