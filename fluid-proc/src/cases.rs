@@ -2,7 +2,8 @@
 //! numbers; `verify` and the tests compare them with the references.
 
 use crate::error::FluidError;
-use crate::params::{FluidParams, Forcing, Initial, WallBc};
+use crate::params::{FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
+use crate::pcg::SolveReport;
 use crate::reference;
 use crate::solver::{Coupling, FluidSolver, Vec3};
 use std::f64::consts::PI;
@@ -35,7 +36,13 @@ pub fn linear_slope(x: &[f64], y: &[f64]) -> f64 {
 /// Laminar channel driven by G = 1 from rest to the steady state: max |u − u_exact| /
 /// max u_exact. `top` = no_slip (closed) or free_slip (open channel); z elements stretched.
 pub fn laminar_channel(order: usize, top: WallBc, steps: usize) -> Result<f64, FluidError> {
+    laminar_channel_split(order, top, steps, Splitting::PnPn)
+}
+
+/// [`laminar_channel`] with the given splitting.
+pub fn laminar_channel_split(order: usize, top: WallBc, steps: usize, splitting: Splitting) -> Result<f64, FluidError> {
     let p = FluidParams {
+        splitting,
         re_tau: 1.0,
         lx: 2.0,
         ly: 1.0,
@@ -100,7 +107,23 @@ pub fn flow2d_error(
     t_end: f64,
     dealias: bool,
 ) -> Result<f64, FluidError> {
+    flow2d_error_split(flow, order, el, bdf, dt, t_end, dealias, Splitting::PnPn)
+}
+
+/// [`flow2d_error`] with the given splitting.
+#[allow(clippy::too_many_arguments)]
+pub fn flow2d_error_split(
+    flow: Flow2d,
+    order: usize,
+    el: usize,
+    bdf: usize,
+    dt: f64,
+    t_end: f64,
+    dealias: bool,
+    splitting: Splitting,
+) -> Result<f64, FluidError> {
     let p = FluidParams {
+        splitting,
         re_tau: 1.0 / flow.nu(),
         lx: 2.0 * PI,
         ly: 2.0 * PI,
@@ -200,6 +223,38 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
 /// zero mean momentum (the 1-D flow is irrotational, so the pressure balances the rest;
 /// C(t) from ⟨u⟩ = 0).
 pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Result<(f64, f64), FluidError> {
+    let r = divergence_case(order, el, dt, t_end, Splitting::PnPn, SolverKind::Fdm)?;
+    Ok((r.div_exact, r.u_error))
+}
+
+/// The measurements of [`divergence_case`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DivergenceReport {
+    /// The residual against Q of the exact φ_f and the computed u at t_end, relative to
+    /// max |Q| ([`FluidSolver::divergence_residual`]: nodal for PN–PN, GL-projected for
+    /// PN–PN−2).
+    pub div_exact: f64,
+    /// The largest step residual ([`crate::StepStats::div_residual`], against the Q of the
+    /// step) over the run, relative to max |Q| at t_end.
+    pub div_step: f64,
+    /// max |u − u_exact| / max |u_exact| at t_end.
+    pub u_error: f64,
+    /// The pressure solve: the largest iteration count and residual over the steps.
+    pub pressure: SolveReport,
+    /// Wall-clock seconds per step.
+    pub seconds_per_step: f64,
+}
+
+/// The manufactured φ_f case of [`divergence_constraint`] with the given splitting and
+/// linear solver.
+pub fn divergence_case(
+    order: usize,
+    el: usize,
+    dt: f64,
+    t_end: f64,
+    splitting: Splitting,
+    solver_kind: SolverKind,
+) -> Result<DivergenceReport, FluidError> {
     let a = 0.1;
     let p = FluidParams {
         re_tau: 10.0,
@@ -218,6 +273,8 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
         dealias: false,
         forcing: Forcing::PressureGradient { g: [0.0; 3] },
         initial: Initial::Rest,
+        splitting,
+        solver: solver_kind,
         ..Default::default()
     };
     let mut s = solver(p)?;
@@ -226,11 +283,17 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
     let phi = |x: f64, t: f64| 1.0 - 2.0 * a - a * x.sin() * (1.0 - t.cos());
     let zero = vec![0.0; n];
     let steps = (t_end / dt).round() as usize;
+    let (mut div_step, mut pressure) = (0.0, SolveReport::default());
+    let clock = std::time::Instant::now();
     for _ in 0..steps {
         let t = s.state.t + dt;
         let phi_f = m.sample(|x, _, _| phi(x, t));
-        s.advance(dt, Some(Coupling { phi_f: &phi_f, f_pf: [&zero, &zero, &zero] }))?;
+        let st = s.advance(dt, Some(Coupling { phi_f: &phi_f, f_pf: [&zero, &zero, &zero] }))?;
+        div_step = f64::max(div_step, st.div_residual);
+        pressure.iterations = pressure.iterations.max(st.pressure.iterations);
+        pressure.residual = pressure.residual.max(st.pressure.residual);
     }
+    let seconds_per_step = clock.elapsed().as_secs_f64() / steps.max(1) as f64;
     let t = s.state.t;
     // C(t) = −a sin t ⟨cos x/φ⟩/⟨1/φ⟩ by the periodic trapezoid rule (spectral accuracy)
     let nq = 4096;
@@ -255,5 +318,11 @@ pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Re
         .collect();
     let qmax = qv.iter().map(|v| v.abs()).fold(0.0, f64::max);
     let res = s.divergence_residual(Some(&qv));
-    Ok((res / qmax, uerr / umax))
+    Ok(DivergenceReport {
+        div_exact: res / qmax,
+        div_step: div_step / qmax,
+        u_error: uerr / umax,
+        pressure,
+        seconds_per_step,
+    })
 }

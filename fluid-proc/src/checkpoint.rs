@@ -101,7 +101,7 @@ impl FluidSolver {
         let t = r.f64s(Some(1))?[0];
         let g = r.f64s(Some(3))?;
         let u = r.vec3(n)?;
-        let p = r.f64s(Some(n))?;
+        let p = r.f64s(Some(self.n_pressure()))?;
         let t_hist = r.f64s(None)?;
         let mut lists = Vec::new();
         for _ in 0..2 {

@@ -21,6 +21,12 @@ pub enum FluidError {
     /// A bed elevation outside the box.
     #[error("bed elevation z_b at (x, y) node {node} = {value}: allowed [{z0}, {z1}]")]
     BedHeight { node: usize, value: f64, z0: f64, z1: f64 },
+    /// The PN–PN−2 pressure solve stopped above its tolerance.
+    #[error(
+        "step {step}: PN-PN-2 pressure solve (E = D B^-1 D^T) reached residual {residual:e} after {iterations} \
+         iterations, above fluid.pcg_tol = {tol:e} (raise fluid.pcg_max_iter or fluid.pcg_tol)"
+    )]
+    PressureNotConverged { step: u64, iterations: usize, residual: f64, tol: f64 },
     #[error("time step dt = {0}: allowed a finite value > 0")]
     TimeStep(f64),
     #[error("fast diagonalisation setup: {0}")]

@@ -68,7 +68,7 @@ impl Eig1d {
         let em = m.self_adjoint_eigen(Side::Lower)?;
         let (v, sm) = (em.U(), em.S().column_vector());
         let smax = (0..n).map(|i| sm[i]).fold(0.0, f64::max);
-        if (0..n).any(|i| !(sm[i] > 1e-14 * smax)) {
+        if (0..n).any(|i| sm[i].is_nan() || sm[i] <= 1e-14 * smax) {
             return Ok(None);
         }
         let mis = Mat::from_fn(n, n, |r, c| (0..n).map(|q| v[(r, q)] * v[(c, q)] / sm[q].sqrt()).sum::<f64>());

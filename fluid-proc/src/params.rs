@@ -28,6 +28,11 @@ pub enum Splitting {
     /// PN–PN with the high-order pressure boundary condition (Tomboulides, Lee & Orszag
     /// 1997; Karniadakis, Israeli & Orszag 1991).
     PnPn,
+    /// PN–PN−2 (Maday & Patera 1989; Fischer 1997; Nek5000's "PN-PN-2"): pressure of order
+    /// N − 2 on the Gauss–Legendre nodes, incremental pressure correction; the weak
+    /// divergence constraint D u = Q̃ (eq. 42) holds to `pcg_tol` ([`crate::pnpn2`]).
+    #[serde(rename = "pn_pn2")]
+    PnPn2,
 }
 
 /// How the flow is driven.
@@ -128,7 +133,10 @@ pub struct FluidParams {
     pub forcing: Forcing,
     /// Linear solver (default fdm).
     pub solver: SolverKind,
-    /// PCG relative residual tolerance (default 1e-10) and iteration cap (default 2000).
+    /// PCG relative residual tolerance (default 1e-10) and iteration cap (default 2000): of
+    /// the PCG solves (`solver = pcg`) and, with `splitting = pn_pn2`, of the pressure
+    /// operator E for either solver (1e-14..=0.1 there: the divergence constraint holds to
+    /// this tolerance).
     pub pcg_tol: f64,
     pub pcg_max_iter: usize,
     /// Largest admissible CFL number of a step; a larger one is an error (default 0.5).
@@ -219,6 +227,13 @@ impl FluidParams {
         check::int_in("threads", self.threads as i64, 1, 1024)?;
         check::in_left_open("pcg_tol", self.pcg_tol, 0.0, 1.0)?;
         check::int_in("pcg_max_iter", self.pcg_max_iter as i64, 1, 1_000_000)?;
+        if self.splitting == Splitting::PnPn2 && !(self.pcg_tol >= 1e-14 && self.pcg_tol <= 0.1) {
+            return Err(ParamError::new(
+                "pcg_tol",
+                self.pcg_tol,
+                "a value in [1e-14, 0.1] with splitting = pn_pn2 (below 1e-14 the pressure solve cannot converge)",
+            ));
+        }
         let z_bounds = match &self.z_bounds {
             Some(b) => {
                 if b.len() != self.ez + 1 {
@@ -336,6 +351,11 @@ mod tests {
         );
         let zb = FluidParams { ez: 2, z_bounds: Some(vec![0.0, 2.0, 1.31]), ..Default::default() };
         assert_eq!(zb.validate().unwrap_err().key, "fluid.z_bounds[2]");
+        let pn2 = FluidParams { splitting: Splitting::PnPn2, pcg_tol: 1e-16, ..Default::default() };
+        let e = pn2.validate().unwrap_err();
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("fluid.pcg_tol", "0.0000000000000001"));
+        assert!(e.allowed.contains("[1e-14, 0.1]"), "{}", e.allowed);
+        assert!(FluidParams { splitting: Splitting::PnPn2, ..Default::default() }.validate().is_ok());
     }
 
     #[test]
@@ -346,5 +366,8 @@ mod tests {
         assert_eq!(p.ex, 30);
         assert!(serde_json::from_str::<FluidParams>(r#"{"ordr": 7}"#).is_err());
         assert!(serde_json::from_str::<FluidParams>(r#"{"bottom": "sticky"}"#).is_err());
+        let p: FluidParams = serde_json::from_str(r#"{"splitting": "pn_pn2"}"#).unwrap();
+        assert_eq!(p.splitting, Splitting::PnPn2);
+        assert!(serde_json::from_str::<FluidParams>(r#"{"splitting": "pn_pn3"}"#).is_err());
     }
 }

@@ -1,5 +1,8 @@
 //! The time stepper: BDFk/EXTk with the PN–PN splitting (high-order pressure boundary
-//! condition) for the volume-filtered Navier–Stokes equations (eqs. 42–43; PHYSICS.md):
+//! condition; below) or the PN–PN−2 splitting (`splitting = pn_pn2`: GL pressure of order
+//! N − 2, incremental pressure correction, D u = Q̃ to the solver tolerance; see
+//! [`crate::pnpn2`] and `FluidSolver::pn_pn2`) for the volume-filtered Navier–Stokes
+//! equations (eqs. 42–43; PHYSICS.md):
 //!
 //!   ∇·u = Q := −(1/φ_f) Dφ_f/Dt,   ∂u/∂t + (u·∇)u = G − ∇p + ν∇²u + f_pf/φ_f.
 //!
@@ -26,8 +29,9 @@ use crate::dealias::Dealias;
 use crate::error::FluidError;
 use crate::fdm::{Fdm, ZDirichlet};
 use crate::ops::Ops;
-use crate::params::{FluidConfig, Forcing, SolverKind, WallBc};
+use crate::params::{FluidConfig, Forcing, SolverKind, Splitting, WallBc};
 use crate::pcg::{self, SolveReport};
+use crate::pnpn2::PnPn2;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -45,7 +49,9 @@ pub struct Coupling<'a> {
 pub struct StepStats {
     /// CFL number of the step (of the explicit convection velocity u^n).
     pub cfl: f64,
-    /// max |∇·u^{n+1} − Q^{n+1}| over the nodes (eq. 42 residual; Q = 0 for one-way).
+    /// The eq. 42 residual (Q = 0 for one-way): PN–PN, max |∇·u^{n+1} − Q^{n+1}| over the
+    /// nodes; PN–PN−2, max |(D u^{n+1} − Q̃)_i| / w_i over the GL pressure nodes (the nodal
+    /// values of the P_{N−2} projection of ∇·u − Q + ⟨Q⟩; [`PnPn2::residual`]).
     pub div_residual: f64,
     /// ½ ∫ |u|² dV.
     pub kinetic_energy: f64,
@@ -53,7 +59,7 @@ pub struct StepStats {
     pub bulk_velocity: f64,
     /// Mean bed shear stress ν ⟨∂u/∂z⟩ at z0.
     pub wall_shear: f64,
-    /// Pressure solve: iterations (0 for the direct FDM) and relative residual.
+    /// Pressure solve: iterations (0 for the direct FDM of PN–PN) and relative residual.
     pub pressure: SolveReport,
     /// Largest velocity-solve iteration count (0 for FDM).
     pub velocity_iterations: usize,
@@ -67,6 +73,7 @@ pub struct State {
     pub step: u64,
     pub t: f64,
     pub u: Vec3,
+    /// The pressure: at the GLL nodes (PN–PN) or the GL nodes of order N − 2 (PN–PN−2).
     pub p: Vec<f64>,
     /// u^{n−1}, u^{n−2} (newest first).
     pub u_hist: Vec<Vec3>,
@@ -90,6 +97,8 @@ pub struct FluidSolver {
     bc_uv: ZDirichlet,
     bc_w: ZDirichlet,
     diag_k: Option<Vec<f64>>,
+    /// The PN–PN−2 operators (splitting = pn_pn2).
+    pn2: Option<PnPn2>,
     dealias: Option<Dealias>,
     pool: Arc<rayon::ThreadPool>,
     pub state: State,
@@ -112,6 +121,15 @@ fn zeros3(n: usize) -> Vec3 {
     [vec![0.0; n], vec![0.0; n], vec![0.0; n]]
 }
 
+/// The result of the pressure–velocity steps of one splitting.
+struct Projected {
+    u_new: Vec3,
+    u_old: Vec3,
+    p: Vec<f64>,
+    pressure: SolveReport,
+    velocity_iterations: usize,
+}
+
 impl FluidSolver {
     /// A solver at t = 0 with the configured initial condition (`checkpoint` starts at rest;
     /// the shell then calls [`restore`](crate::checkpoint)).
@@ -131,8 +149,15 @@ impl FluidSolver {
                 Fdm::new(&mesh, bc_w, threads)?,
             ))
         })?;
+        let pn2 = match cfg.params.splitting {
+            Splitting::PnPn => None,
+            Splitting::PnPn2 => {
+                let fdm = cfg.params.solver == SolverKind::Fdm;
+                Some(pool.install(|| PnPn2::new(&mesh, bc_uv, fdm, threads))?)
+            }
+        };
+        let n_p = pn2.as_ref().map_or(mesh.n_nodes(), PnPn2::n_p);
         let u = crate::init::initial_velocity(&cfg, &mesh);
-        let n = mesh.n_nodes();
         let ops = Ops::new(mesh);
         let diag_k = (cfg.params.solver == SolverKind::Pcg).then(|| ops.stiffness_diagonal());
         let dealias = cfg.params.dealias.then(|| Dealias::new(&ops.mesh));
@@ -144,7 +169,7 @@ impl FluidSolver {
             step: 0,
             t: 0.0,
             u,
-            p: vec![0.0; n],
+            p: vec![0.0; n_p],
             u_hist: vec![],
             conv_hist: vec![],
             t_hist: vec![],
@@ -160,6 +185,7 @@ impl FluidSolver {
             bc_uv,
             bc_w,
             diag_k,
+            pn2,
             dealias,
             pool,
             state,
@@ -172,8 +198,13 @@ impl FluidSolver {
 
     /// The pressure of the current velocity without time history (for the initial state):
     /// (∇q, ∇p) = (∇q, N(u) + G − ν∇×∇×u), the divergence of the momentum equation with
-    /// ∂(∇·u)/∂t = 0 and its normal component on the walls.
+    /// ∂(∇·u)/∂t = 0 and its normal component on the walls. PN–PN−2: the discrete
+    /// counterpart, D ∂u/∂t = 0 with B ∂u/∂t = B (N(u) + G) − νK u + Dᵀ p (masked), i.e.
+    /// E p = −D B⁻¹ (B (N(u) + G) − νK u).
     fn instantaneous_pressure(&self) -> Vec<f64> {
+        if let Some(pn2) = &self.pn2 {
+            return self.instantaneous_pressure_pn2(pn2);
+        }
         let n = self.n();
         let mut r = self.convective(&self.state.u);
         let mut tmp = vec![0.0; n];
@@ -192,8 +223,38 @@ impl FluidSolver {
         p
     }
 
+    fn instantaneous_pressure_pn2(&self, pn2: &PnPn2) -> Vec<f64> {
+        let n = self.n();
+        let mut r = self.convective(&self.state.u);
+        let mut ku = vec![0.0; n];
+        let mut tmp = vec![0.0; n];
+        for d in 0..3 {
+            let g = self.state.g_eff[d];
+            r[d].par_iter_mut().for_each(|r| *r += g);
+            self.ops.mul_mass(&mut r[d], None);
+            self.ops.helmholtz(&self.state.u[d], 0.0, self.cfg.nu, &mut ku, &mut tmp);
+            r[d].par_iter_mut().zip(ku.par_iter().zip(pn2.inv_mass(d).par_iter())).for_each(|(r, (k, b))| {
+                *r = b * (*r - k);
+            });
+        }
+        let f: Vec<f64> = pn2.div(&r).iter().map(|v| -v).collect();
+        let mut p = vec![0.0; pn2.n_p()];
+        pn2.solve(&f, &mut p, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter);
+        p
+    }
+
     pub fn n(&self) -> usize {
         self.ops.n()
+    }
+
+    /// Unknowns of the pressure: the GLL nodes (PN–PN) or the GL nodes (PN–PN−2).
+    pub fn n_pressure(&self) -> usize {
+        self.pn2.as_ref().map_or(self.n(), PnPn2::n_p)
+    }
+
+    /// The PN–PN−2 operators, if that splitting is configured.
+    pub fn pn2(&self) -> Option<&PnPn2> {
+        self.pn2.as_ref()
     }
 
     /// The coupling grid: the unique GLL nodes (nx = Ex N, ny = Ey N, nz = Ez N + 1) with
@@ -407,66 +468,11 @@ impl FluidSolver {
             dphi
         });
 
-        // R = F* + H − ν∇×∇×u* + ν∇Q
-        let mut om = zeros3(n);
-        self.ops.curl(&ustar, &mut om, &mut tmp);
-        let mut cc = zeros3(n);
-        self.ops.curl(&om, &mut cc, &mut tmp);
-        let mut r = om; // reuse
-        for d in 0..3 {
-            r[d].par_iter_mut()
-                .zip(fstar[d].par_iter().zip(h[d].par_iter().zip(cc[d].par_iter())))
-                .for_each(|(r, (f, (h, cc)))| *r = f + h - nu * cc);
-        }
-        if let Some(q) = &q {
-            let mut gq = cc; // reuse
-            self.ops.grad(q, &mut gq);
-            for d in 0..3 {
-                axpy(&mut r[d], nu, &gq[d]);
-            }
-        }
-
-        // pressure: (∇q, ∇p) = (∇q, R) + c0 (q, Q)
-        let mut rhs = vec![0.0; n];
-        self.ops.weak_div(&r, &mut rhs, &mut tmp);
-        if let Some(q) = &q {
-            let mut wq = q.clone();
-            self.ops.mul_mass(&mut wq, None);
-            axpy(&mut rhs, c[0], &wq);
-        }
-        let rhs_p = rhs.clone();
-        let mut p = std::mem::take(&mut self.state.p);
-        let mut pressure = self.helmholtz_solve([false, false], &mut rhs, 0.0, 1.0, &mut p, &mut tmp);
-        if self.diag_k.is_none() {
-            // residual of the direct solve, ‖K p − f‖₂/‖f‖₂ (f projected on the range of K)
-            let mut kp = vec![0.0; n];
-            self.ops.helmholtz(&p, 0.0, 1.0, &mut kp, &mut tmp);
-            let mean = rhs_p.iter().sum::<f64>() / n as f64;
-            let res: Vec<f64> = kp.iter().zip(&rhs_p).map(|(a, b)| a - (b - mean)).collect();
-            let fnorm = pcg::dot(&rhs_p, &rhs_p).sqrt().max(f64::MIN_POSITIVE);
-            pressure.residual = pcg::dot(&res, &res).sqrt() / fnorm;
-        }
-
-        // velocity: (c0 W + νK) u = W (F* + H − ∇p)
-        let mut gp = r; // reuse
-        self.ops.grad(&p, &mut gp);
-        let mut u_new = std::mem::replace(&mut self.state.u, zeros3(0));
-        let mut velocity_iterations = 0;
-        for d in 0..3 {
-            rhs.par_iter_mut()
-                .zip(fstar[d].par_iter().zip(h[d].par_iter().zip(gp[d].par_iter())))
-                .for_each(|(r, (f, (h, g)))| *r = f + h - g);
-            self.ops.mul_mass(&mut rhs, None);
-            let bc = if d == 2 { self.bc_w } else { self.bc_uv };
-            // initial guess (PCG): the current velocity; the old u^n is kept for the history
-            let mut out = u_new[d].clone();
-            let rep = self.helmholtz_solve(bc, &mut rhs, c[0], nu, &mut out, &mut tmp);
-            velocity_iterations = velocity_iterations.max(rep.iterations);
-            std::mem::swap(&mut u_new[d], &mut out);
-            // `out` now holds u^n[d]
-            ustar[d] = out; // park u^n in ustar (u* no longer needed)
-        }
-        let u_old = ustar;
+        let Projected { mut u_new, u_old, p, pressure, velocity_iterations } = if self.pn2.is_none() {
+            self.pn_pn(&c, &fstar, &h, ustar, q.as_deref(), &mut tmp)
+        } else {
+            self.pn_pn2(c[0], &fstar, &h, ustar, q.as_deref(), &mut tmp)
+        };
 
         // constant flow rate: add δ u_G with δ fixing the bulk velocity
         let mut g_eff = self.state.g_eff;
@@ -520,6 +526,14 @@ impl FluidSolver {
                 });
             }
         }
+        if self.pn2.is_some() && (pressure.residual.is_nan() || pressure.residual > self.cfg.params.pcg_tol) {
+            return Err(FluidError::PressureNotConverged {
+                step: self.state.step,
+                iterations: pressure.iterations,
+                residual: pressure.residual,
+                tol: self.cfg.params.pcg_tol,
+            });
+        }
         let div_residual = self.divergence_residual(q.as_deref());
         Ok(StepStats {
             cfl: 0.0,
@@ -531,6 +545,139 @@ impl FluidSolver {
             velocity_iterations,
             g_x: g_eff[0],
         })
+    }
+
+    /// PN–PN (module notes, steps 2–3): the pressure Poisson problem with the high-order
+    /// Neumann condition, then the velocity Helmholtz problems. `ustar` is the EXTk velocity
+    /// (its storage is reused for u^n).
+    fn pn_pn(
+        &mut self,
+        c: &[f64],
+        fstar: &Vec3,
+        h: &Vec3,
+        ustar: Vec3,
+        q: Option<&[f64]>,
+        tmp: &mut [f64],
+    ) -> Projected {
+        let n = self.n();
+        let nu = self.cfg.nu;
+        // R = F* + H − ν∇×∇×u* + ν∇Q
+        let mut om = zeros3(n);
+        self.ops.curl(&ustar, &mut om, tmp);
+        let mut cc = zeros3(n);
+        self.ops.curl(&om, &mut cc, tmp);
+        let mut r = om; // reuse
+        for d in 0..3 {
+            r[d].par_iter_mut()
+                .zip(fstar[d].par_iter().zip(h[d].par_iter().zip(cc[d].par_iter())))
+                .for_each(|(r, (f, (h, cc)))| *r = f + h - nu * cc);
+        }
+        if let Some(q) = q {
+            let mut gq = cc; // reuse
+            self.ops.grad(q, &mut gq);
+            for d in 0..3 {
+                axpy(&mut r[d], nu, &gq[d]);
+            }
+        }
+
+        // pressure: (∇q, ∇p) = (∇q, R) + c0 (q, Q)
+        let mut rhs = vec![0.0; n];
+        self.ops.weak_div(&r, &mut rhs, tmp);
+        if let Some(q) = q {
+            let mut wq = q.to_vec();
+            self.ops.mul_mass(&mut wq, None);
+            axpy(&mut rhs, c[0], &wq);
+        }
+        let rhs_p = rhs.clone();
+        let mut p = std::mem::take(&mut self.state.p);
+        let mut pressure = self.helmholtz_solve([false, false], &mut rhs, 0.0, 1.0, &mut p, tmp);
+        if self.diag_k.is_none() {
+            // residual of the direct solve, ‖K p − f‖₂/‖f‖₂ (f projected on the range of K)
+            let mut kp = vec![0.0; n];
+            self.ops.helmholtz(&p, 0.0, 1.0, &mut kp, tmp);
+            let mean = rhs_p.iter().sum::<f64>() / n as f64;
+            let res: Vec<f64> = kp.iter().zip(&rhs_p).map(|(a, b)| a - (b - mean)).collect();
+            let fnorm = pcg::dot(&rhs_p, &rhs_p).sqrt().max(f64::MIN_POSITIVE);
+            pressure.residual = pcg::dot(&res, &res).sqrt() / fnorm;
+        }
+
+        // velocity: (c0 W + νK) u = W (F* + H − ∇p)
+        let mut gp = r; // reuse
+        self.ops.grad(&p, &mut gp);
+        let (u_new, u_old, velocity_iterations) =
+            self.velocity_solves(c[0], fstar, h, Some(&gp), None, ustar, &mut rhs, tmp);
+        Projected { u_new, u_old, p, pressure, velocity_iterations }
+    }
+
+    /// PN–PN−2 ([`crate::pnpn2`]), incremental pressure correction (Fischer 1997):
+    /// (c0 B + νK) û = B (F* + H) + Dᵀ p^n with the wall conditions, then
+    /// E δp = c0 (Q̃ − D û) (E = D B⁻¹ Dᵀ, PCG to `pcg_tol`; the mean of the right-hand
+    /// side, orthogonal to E's range, is projected out), u^{n+1} = û + B⁻¹ Dᵀ δp / c0 and
+    /// p^{n+1} = p^n + δp: D u^{n+1} = Q̃ to the solver tolerance. Q̃ = (q, Q − ⟨Q⟩) by GL
+    /// quadrature (⟨Q⟩, zero for the exact Q in a closed box, is removed for compatibility).
+    fn pn_pn2(&mut self, c0: f64, fstar: &Vec3, h: &Vec3, park: Vec3, q: Option<&[f64]>, tmp: &mut [f64]) -> Projected {
+        let pn2 = self.pn2.as_ref().expect("PN-PN-2 solver");
+        let gw = pn2.weak_grad(&self.state.p);
+        let mut rhs = vec![0.0; self.n()];
+        let (mut u_new, u_old, velocity_iterations) =
+            self.velocity_solves(c0, fstar, h, None, Some(&gw), park, &mut rhs, tmp);
+        let pn2 = self.pn2.as_ref().expect("PN-PN-2 solver");
+        let du = pn2.div(&u_new);
+        let f: Vec<f64> = match q.map(|q| pn2.weak_source(q)) {
+            Some(qw) => du.iter().zip(&qw).map(|(d, q)| c0 * (q - d)).collect(),
+            None => du.iter().map(|d| -c0 * d).collect(),
+        };
+        let mut dp = vec![0.0; pn2.n_p()];
+        let pressure = pn2.solve(&f, &mut dp, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter);
+        pn2.add_grad(&mut u_new, 1.0 / c0, &dp);
+        let mut p = std::mem::take(&mut self.state.p);
+        axpy(&mut p, 1.0, &dp);
+        Projected { u_new, u_old, p, pressure, velocity_iterations }
+    }
+
+    /// Velocity: (c0 W + νK) u = W (F* + H − g) + w per component, `g` a pressure gradient
+    /// at the nodes, `w` an assembled weak term, with the wall conditions; the current
+    /// velocity is the PCG initial guess. Returns (u^{n+1}, u^n, the largest iteration
+    /// count); `park` is storage for u^n, `rhs` scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn velocity_solves(
+        &mut self,
+        c0: f64,
+        fstar: &Vec3,
+        h: &Vec3,
+        strong: Option<&Vec3>,
+        weak: Option<&Vec3>,
+        mut park: Vec3,
+        rhs: &mut [f64],
+        tmp: &mut [f64],
+    ) -> (Vec3, Vec3, usize) {
+        let nu = self.cfg.nu;
+        let mut u_new = std::mem::replace(&mut self.state.u, zeros3(0));
+        let mut velocity_iterations = 0;
+        for d in 0..3 {
+            match strong {
+                Some(gp) => rhs
+                    .par_iter_mut()
+                    .zip(fstar[d].par_iter().zip(h[d].par_iter().zip(gp[d].par_iter())))
+                    .for_each(|(r, (f, (h, g)))| *r = f + h - g),
+                None => {
+                    rhs.par_iter_mut().zip(fstar[d].par_iter().zip(h[d].par_iter())).for_each(|(r, (f, h))| *r = f + h)
+                }
+            }
+            self.ops.mul_mass(rhs, None);
+            if let Some(w) = weak {
+                rhs.par_iter_mut().zip(w[d].par_iter()).for_each(|(r, w)| *r += w);
+            }
+            let bc = if d == 2 { self.bc_w } else { self.bc_uv };
+            // initial guess (PCG): the current velocity; the old u^n is kept for the history
+            let mut out = u_new[d].clone();
+            let rep = self.helmholtz_solve(bc, rhs, c0, nu, &mut out, tmp);
+            velocity_iterations = velocity_iterations.max(rep.iterations);
+            std::mem::swap(&mut u_new[d], &mut out);
+            // `out` now holds u^n[d]
+            park[d] = out;
+        }
+        (u_new, park, velocity_iterations)
     }
 
     /// Replace the state by velocities `u[j]` at times `t[j]` (newest first; `t[0]` becomes
@@ -569,8 +716,13 @@ impl FluidSolver {
         Ok(())
     }
 
-    /// max |∇·u − Q| at the nodes.
+    /// The divergence residual of eq. 42 for Q at the GLL nodes (None: Q = 0), as in
+    /// [`StepStats::div_residual`]: max |∇·u − Q| at the nodes (PN–PN), or max |(D u − Q̃)_i|
+    /// / w_i at the GL nodes (PN–PN−2).
     pub fn divergence_residual(&self, q: Option<&[f64]>) -> f64 {
+        if let Some(pn2) = &self.pn2 {
+            return pn2.residual(&self.state.u, q.map(|q| pn2.weak_source(q)).as_deref());
+        }
         let n = self.n();
         let (mut div, mut tmp) = (vec![0.0; n], vec![0.0; n]);
         self.ops.div(&self.state.u, &mut div, &mut tmp);
@@ -603,11 +755,22 @@ impl FluidSolver {
         self.cfg.nu * s / (ax[0].length() * ax[1].length())
     }
 
-    /// ∇p at the nodes (the periodic pressure, without the imposed G).
+    /// ∇p at the nodes (the periodic pressure, without the imposed G). PN–PN−2: the
+    /// derivative of each element's P_{N−2} pressure at the GLL nodes, averaged with the
+    /// GLL weights at shared nodes ([`PnPn2::gradient`]).
     pub fn pressure_gradient(&self) -> Vec3 {
-        let mut g = zeros3(self.n());
-        self.install(|| self.ops.grad(&self.state.p, &mut g));
-        g
+        self.install(|| self.grad_p())
+    }
+
+    fn grad_p(&self) -> Vec3 {
+        match &self.pn2 {
+            Some(pn2) => pn2.gradient(&self.state.p),
+            None => {
+                let mut g = zeros3(self.n());
+                self.ops.grad(&self.state.p, &mut g);
+                g
+            }
+        }
     }
 
     /// ω = ∇×u at the nodes.
@@ -630,10 +793,10 @@ impl FluidSolver {
             let k = self.cfg.params.bdf_order.min(st.u_hist.len());
             if k == 0 {
                 let n = self.n();
-                let (mut om, mut cc, mut gp, mut tmp) = (zeros3(n), zeros3(n), zeros3(n), vec![0.0; n]);
+                let (mut om, mut cc, mut tmp) = (zeros3(n), zeros3(n), vec![0.0; n]);
                 self.ops.curl(&st.u, &mut om, &mut tmp);
                 self.ops.curl(&om, &mut cc, &mut tmp);
-                self.ops.grad(&st.p, &mut gp);
+                let gp = self.grad_p();
                 for d in 0..3 {
                     let g = st.g_eff[d];
                     a[d] = (0..n).map(|q| g - gp[d][q] - self.cfg.nu * cc[d][q]).collect();

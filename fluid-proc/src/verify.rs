@@ -4,7 +4,8 @@
 
 use crate::cases::{self, Flow2d, fitted_slope, linear_slope};
 use crate::error::FluidError;
-use crate::params::WallBc;
+use crate::params::Splitting::{PnPn, PnPn2};
+use crate::params::{SolverKind, WallBc};
 use crate::reference::OS_GROWTH;
 
 pub use schemas::verify::Row;
@@ -18,9 +19,14 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     };
     // Laminar channels from rest to the steady state: the parabola is in the discrete
     // space for every N ≥ 2, so the error is round-off: 1e-12 relative (≈ 10⁴ ε).
-    for (case, top) in [("poiseuille_closed", WallBc::NoSlip), ("poiseuille_open", WallBc::FreeSlip)] {
-        for n in [2, 5, 8] {
-            let e = cases::laminar_channel(n, top, 400)?;
+    for (case, top, sp, ns) in [
+        ("poiseuille_closed", WallBc::NoSlip, PnPn, vec![2, 5, 8]),
+        ("poiseuille_open", WallBc::FreeSlip, PnPn, vec![2, 5, 8]),
+        ("poiseuille_closed_pn_pn2", WallBc::NoSlip, PnPn2, vec![2, 8]),
+        ("poiseuille_open_pn_pn2", WallBc::FreeSlip, PnPn2, vec![2, 8]),
+    ] {
+        for n in ns {
+            let e = cases::laminar_channel_split(n, top, 400, sp)?;
             push(
                 Row::new(case, format!("max |u - u_exact| / max u_exact, N={n}, stretched z"), e, 0.0, 1e-12),
                 &mut rows,
@@ -30,13 +36,14 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     // Spatial convergence: exponential in N. Reported: the error at the finest N (tolerance
     // = the level of a well-resolved spectral result) and the fitted decay rate
     // −d log10(err)/dN, required ≥ 0.5 decade per order (reference 1.5 ± 1).
-    for (case, flow, el, orders, dt, t_end, fine_tol, dealias) in [
-        ("taylor_green_spatial", Flow2d::TaylorGreen, 2, vec![4, 6, 8, 10, 12], 1e-3, 0.5, 1e-9, false),
-        ("eddy_spatial", Flow2d::Eddy, 4, vec![6, 8, 10, 12], 1e-3, 0.1, 1e-3, true),
+    for (case, flow, el, orders, dt, t_end, fine_tol, dealias, sp) in [
+        ("taylor_green_spatial", Flow2d::TaylorGreen, 2, vec![4, 6, 8, 10, 12], 1e-3, 0.5, 1e-9, false, PnPn),
+        ("eddy_spatial", Flow2d::Eddy, 4, vec![6, 8, 10, 12], 1e-3, 0.1, 1e-3, true, PnPn),
+        ("taylor_green_spatial_pn_pn2", Flow2d::TaylorGreen, 2, vec![4, 6, 8, 10, 12], 1e-3, 0.5, 1e-9, false, PnPn2),
     ] {
         let errs: Vec<f64> = orders
             .iter()
-            .map(|&n| cases::flow2d_error(flow, n, el, 3, dt, t_end, dealias))
+            .map(|&n| cases::flow2d_error_split(flow, n, el, 3, dt, t_end, dealias, sp))
             .collect::<Result<_, _>>()?;
         let ns: Vec<f64> = orders.iter().map(|&n| n as f64).collect();
         let lg: Vec<f64> = errs.iter().map(|e| e.log10()).collect();
@@ -94,5 +101,49 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     let (div, uerr) = cases::divergence_constraint(12, 2, 0.01, 1.0)?;
     push(Row::new("divergence_phi", "max |div u + (1/phi_f) Dphi_f/Dt| / max |Q|, N=12", div, 0.0, 1e-5), &mut rows);
     push(Row::new("divergence_phi", "max |u - u_exact| / max |u_exact|, N=12", uerr, 0.0, 1e-6), &mut rows);
+    // PN–PN−2: the weak constraint D u = Q̃ holds at every step to the pressure-solve
+    // tolerance (pcg_tol = 1e-10: residual ≤ 10 × 1e-10 of max |Q|), with the exact FDM
+    // inverse of E as preconditioner (1 iteration) and with Jacobi on diag(E) (a shorter
+    // run: 20 steps); the velocity error is spectral as for PN–PN.
+    let r = cases::divergence_case(12, 2, 0.01, 1.0, PnPn2, SolverKind::Fdm)?;
+    let case = "divergence_phi_pn_pn2";
+    push(
+        Row::new(
+            case,
+            format!(
+                "max over steps of max|D u - Q~|/w / max |Q|, N=12, FDM-preconditioned PCG ({} it, residual {:.1e})",
+                r.pressure.iterations, r.pressure.residual
+            ),
+            r.div_step,
+            0.0,
+            1e-9,
+        ),
+        &mut rows,
+    );
+    push(
+        Row::new(
+            case,
+            "PCG iterations per step (FDM of E preconditioner), max",
+            r.pressure.iterations as f64,
+            1.0,
+            1.0,
+        ),
+        &mut rows,
+    );
+    push(Row::new(case, "max |u - u_exact| / max |u_exact|, N=12", r.u_error, 0.0, 1e-6), &mut rows);
+    let j = cases::divergence_case(12, 2, 0.01, 0.2, PnPn2, SolverKind::Pcg)?;
+    push(
+        Row::new(
+            case,
+            format!(
+                "max over 20 steps of max|D u - Q~|/w / max |Q|, N=12, Jacobi-PCG ({} it, residual {:.1e})",
+                j.pressure.iterations, j.pressure.residual
+            ),
+            j.div_step,
+            0.0,
+            1e-9,
+        ),
+        &mut rows,
+    );
     Ok(rows)
 }

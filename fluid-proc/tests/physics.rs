@@ -2,7 +2,7 @@
 //! (SEM)"). Each test prints its table; tolerances are justified where they are set.
 
 use fluid_proc::cases::{self, Flow2d, fitted_slope};
-use fluid_proc::params::WallBc;
+use fluid_proc::params::{SolverKind, Splitting, WallBc};
 use fluid_proc::reference::OS_GROWTH;
 
 /// The parabola lies in the discrete space for N ≥ 2: steady error at round-off
@@ -18,10 +18,10 @@ fn laminar_closed_and_open_channels_are_exact_to_round_off() {
     }
 }
 
-fn spatial_table(flow: Flow2d, el: usize, orders: &[usize], t_end: f64, dealias: bool) -> Vec<f64> {
-    println!("{flow:?}: error vs N on {el}x{el} elements (BDF3, dt = 1e-3, t = {t_end})");
+fn spatial_table(flow: Flow2d, el: usize, orders: &[usize], t_end: f64, dealias: bool, sp: Splitting) -> Vec<f64> {
+    println!("{flow:?}, {sp:?}: error vs N on {el}x{el} elements (BDF3, dt = 1e-3, t = {t_end})");
     let errs: Vec<f64> =
-        orders.iter().map(|&n| cases::flow2d_error(flow, n, el, 3, 1e-3, t_end, dealias).unwrap()).collect();
+        orders.iter().map(|&n| cases::flow2d_error_split(flow, n, el, 3, 1e-3, t_end, dealias, sp).unwrap()).collect();
     for (n, e) in orders.iter().zip(&errs) {
         println!("  N = {n:>2}: {e:.3e}");
     }
@@ -45,11 +45,52 @@ fn assert_exponential(errs: &[f64], dn: f64) {
 /// Taylor–Green and the eddies: error vs N falls exponentially.
 #[test]
 fn taylor_green_and_eddy_converge_exponentially_in_n() {
-    let tg = spatial_table(Flow2d::TaylorGreen, 2, &[4, 6, 8, 10], 0.5, false);
+    let tg = spatial_table(Flow2d::TaylorGreen, 2, &[4, 6, 8, 10], 0.5, false, Splitting::PnPn);
     assert_exponential(&tg, 2.0);
     assert!(tg[3] < 1e-7);
-    let ed = spatial_table(Flow2d::Eddy, 4, &[6, 8, 10], 0.1, true);
+    let ed = spatial_table(Flow2d::Eddy, 4, &[6, 8, 10], 0.1, true, Splitting::PnPn);
     assert_exponential(&ed, 2.0);
+}
+
+/// PN–PN−2: the laminar channels reach the steady parabola to round-off (1e-12, as PN–PN:
+/// the steady discrete problem is solved exactly, the pressure being a constant) and
+/// Taylor–Green converges exponentially in N (1e-7 at N = 10 as PN–PN; measured 6.9e-9).
+#[test]
+fn pn_pn2_laminar_channels_and_taylor_green() {
+    for n in [2, 3, 5] {
+        let c = cases::laminar_channel_split(n, WallBc::NoSlip, 400, Splitting::PnPn2).unwrap();
+        let o = cases::laminar_channel_split(n, WallBc::FreeSlip, 400, Splitting::PnPn2).unwrap();
+        println!("PN-PN-2 laminar N = {n}: closed {c:.3e}, open {o:.3e}");
+        assert!(c < 1e-12 && o < 1e-12, "N={n}: closed {c:e}, open {o:e}");
+    }
+    let tg = spatial_table(Flow2d::TaylorGreen, 2, &[4, 6, 8, 10], 0.5, false, Splitting::PnPn2);
+    assert_exponential(&tg, 2.0);
+    assert!(tg[3] < 1e-7);
+}
+
+/// PN–PN−2 on the manufactured φ_f case (eq. 42): every step keeps the weak constraint
+/// D u = Q̃ to the pressure-solver tolerance (pcg_tol = 1e-10; the residual relative to
+/// max |Q| ≤ 10 × 1e-10) with the FDM-preconditioned PCG (≤ 2 iterations: the
+/// preconditioner is the exact inverse of E) and with Jacobi-PCG (N = 6: tens of
+/// iterations); the velocity error falls with N as for PN–PN (< 1e-6 at N = 12; PN–PN
+/// 2.2e-7, measured 2.0e-7).
+#[test]
+fn pn_pn2_divergence_holds_to_the_solver_tolerance() {
+    let mut last = 1.0;
+    for (n, kind) in [(6, SolverKind::Pcg), (6, SolverKind::Fdm), (9, SolverKind::Fdm), (12, SolverKind::Fdm)] {
+        let r = cases::divergence_case(n, 2, 0.01, 1.0, Splitting::PnPn2, kind).unwrap();
+        println!("N = {n:>2} {kind:?}: {r:?}");
+        assert!(r.div_step <= 1e-9 && r.pressure.residual <= 1e-10, "{r:?}");
+        match kind {
+            SolverKind::Fdm => {
+                assert!(r.pressure.iterations <= 2, "{r:?}");
+                assert!(r.u_error <= last, "{r:?}");
+                last = r.u_error;
+            }
+            SolverKind::Pcg => assert!(r.pressure.iterations > 10, "{r:?}"),
+        }
+    }
+    assert!(last < 1e-6);
 }
 
 /// BDFk/EXTk: the fitted slope of log err vs log dt is k ± 0.25 (Taylor–Green at N = 14,

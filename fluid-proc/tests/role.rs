@@ -1,7 +1,7 @@
 //! The coupling contract: FluidRole inputs/outputs, checkpoints, determinism, bad input,
 //! bed-level fields, constant flow rate, PCG vs FDM.
 
-use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, SolverKind, WallBc};
+use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
 use fluid_proc::role::FluidRole;
 use fluid_proc::{FluidError, FluidSolver};
 use schemas::solver::CoupledSolver;
@@ -62,7 +62,17 @@ fn run(role: &mut FluidRole, from: u64, to: u64, dt: f64) {
 
 #[test]
 fn checkpoint_restart_continues_bit_for_bit() {
-    let cfg = small(1).validate().unwrap();
+    restart_continues_bit_for_bit(small(1));
+}
+
+/// The same with PN–PN−2 (the GL pressure in the checkpoint).
+#[test]
+fn pn_pn2_checkpoint_restart_continues_bit_for_bit() {
+    restart_continues_bit_for_bit(FluidParams { splitting: Splitting::PnPn2, ..small(1) });
+}
+
+fn restart_continues_bit_for_bit(p: FluidParams) {
+    let cfg = p.validate().unwrap();
     let mut a = FluidRole::new(cfg.clone(), all_outputs(), true).unwrap();
     run(&mut a, 0, 4, 2e-3);
     let bytes = a.checkpoint();
@@ -150,14 +160,7 @@ fn bed_fields_of_the_laminar_channel_are_exact() {
 /// step (1e-12) and the steady driving is the laminar G = 12 ν U_b / H² (1e-9 relative).
 #[test]
 fn constant_flow_rate_holds_the_bulk_velocity() {
-    let p = FluidParams {
-        re_tau: 1.0,
-        top: WallBc::NoSlip,
-        forcing: Forcing::FlowRate { bulk_velocity: 0.4 },
-        initial: Initial::Rest,
-        bdf_order: 2,
-        ..small(1)
-    };
+    let p = flow_rate_channel();
     let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
     let mut st = s.advance(0.02, None).unwrap();
     for _ in 0..600 {
@@ -166,6 +169,18 @@ fn constant_flow_rate_holds_the_bulk_velocity() {
     }
     let g_lam = 12.0 * 1.0 * 0.4;
     assert!(((st.g_x - g_lam) / g_lam).abs() < 1e-9, "G = {} vs {g_lam}", st.g_x);
+}
+
+/// The closed channel at U_b = 0.4 from rest (ν = 1, BDF2).
+fn flow_rate_channel() -> FluidParams {
+    FluidParams {
+        re_tau: 1.0,
+        top: WallBc::NoSlip,
+        forcing: Forcing::FlowRate { bulk_velocity: 0.4 },
+        initial: Initial::Rest,
+        bdf_order: 2,
+        ..small(1)
+    }
 }
 
 /// PCG reproduces the FDM step (pressure and velocity solved to 1e-12 relative) and
@@ -194,8 +209,19 @@ fn pcg_and_fdm_steps_agree() {
 /// the BDF3 derivative error at Δt = 1e-3 ~1e-8).
 #[test]
 fn published_fields_match_taylor_green() {
+    published_fields_of_taylor_green(Splitting::PnPn);
+}
+
+/// The same with PN–PN−2: ∇p from the GL pressure polynomials at the GLL nodes.
+#[test]
+fn pn_pn2_published_fields_match_taylor_green() {
+    published_fields_of_taylor_green(Splitting::PnPn2);
+}
+
+fn published_fields_of_taylor_green(splitting: Splitting) {
     use std::f64::consts::PI;
     let p = FluidParams {
+        splitting,
         re_tau: 20.0,
         lx: 2.0 * PI,
         ly: 2.0 * PI,
@@ -247,4 +273,50 @@ fn published_fields_match_taylor_green() {
         s.advance(1e-3, None).unwrap();
     }
     check(&s, s.state.t);
+}
+
+/// PN–PN−2 with two-way coupling (φ_f and f_pf varying in space and time) and with a
+/// constant flow rate: every step keeps the weak constraint D u = Q̃ (eq. 42) to the
+/// pressure tolerance (absolute 1e-9 for Q ~ 1 here at pcg_tol = 1e-10), where PN–PN's
+/// nodal residual of the same run is > 1e-6; the flow-rate correction (an x-independent
+/// u_G, D u_G = 0) keeps it and holds the bulk velocity (1e-12), and the steady G is the
+/// laminar one (1e-9 relative).
+#[test]
+fn pn_pn2_steps_keep_the_weak_divergence() {
+    let mut pn2 = FluidRole::new(
+        FluidParams { splitting: Splitting::PnPn2, ..small(1) }.validate().unwrap(),
+        all_outputs(),
+        true,
+    )
+    .unwrap();
+    let mut pn = FluidRole::new(small(1).validate().unwrap(), all_outputs(), true).unwrap();
+    for step in 0..6 {
+        for r in [&mut pn2, &mut pn] {
+            let t = r.solver().state.t;
+            r.advance(step, t, 2e-3, feedback(r, step).as_ref()).unwrap();
+        }
+        let (a, b) = (pn2.solver().last, pn.solver().last);
+        assert!(a.div_residual < 1e-9 && a.pressure.residual <= 1e-10, "step {step}: {a:?}");
+        assert!(b.div_residual > 1e-6, "step {step}: {b:?}");
+    }
+    let p = FluidParams { splitting: Splitting::PnPn2, ..flow_rate_channel() };
+    let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+    let mut st = s.advance(0.02, None).unwrap();
+    for _ in 0..600 {
+        st = s.advance(0.02, None).unwrap();
+        assert!((st.bulk_velocity - 0.4).abs() < 1e-12 && st.div_residual < 1e-9, "{st:?}");
+    }
+    let g_lam = 12.0 * 1.0 * 0.4;
+    assert!(((st.g_x - g_lam) / g_lam).abs() < 1e-9, "G = {} vs {g_lam}", st.g_x);
+}
+
+/// A PN–PN−2 pressure solve that stops above its tolerance (here: one Jacobi-PCG
+/// iteration allowed) is an error naming the step, the residual and the keys to change.
+#[test]
+fn pn_pn2_unconverged_pressure_is_an_error() {
+    let p = FluidParams { splitting: Splitting::PnPn2, solver: SolverKind::Pcg, pcg_max_iter: 1, ..small(1) };
+    let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
+    let e = s.advance(2e-3, None).unwrap_err();
+    assert!(matches!(e, FluidError::PressureNotConverged { step: 1, iterations: 1, .. }), "{e:?}");
+    assert!(e.to_string().contains("fluid.pcg_max_iter"), "{e}");
 }
