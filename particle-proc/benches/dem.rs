@@ -64,21 +64,41 @@ fn lammps_box(n: usize, friction: bool, threads: usize) -> Dem {
     Dem::new(cfg, parts).expect("anchor box")
 }
 
+/// CPU time of this process (user + system, all threads) from /proc/self/stat, in seconds:
+/// the load-independent measure on a shared machine (LAMMPS prints its "CPU use" likewise).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // fields after the parenthesised command name; utime and stime are fields 14 and 15
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    // (field 3, the state, is the first after the parenthesis; ticks of 1/100 s)
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |k: usize| f.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (tick(11) + tick(12)) / 100.0
+}
+
 struct Split {
     rate: f64,
+    /// Particle-steps per CPU second.
+    cpu_rate: f64,
     neighbors: f64,
     contacts: f64,
     hydro: f64,
     integrate: f64,
     deposition: f64,
+    /// Touching contacts and neighbour-list entries per mobile particle at the end.
+    touching: f64,
+    entries: f64,
 }
 
 fn report(name: &str, threads: usize, s: &Split) {
     let total = s.neighbors + s.contacts + s.hydro + s.integrate + s.deposition;
     let pct = |v: f64| 100.0 * v / total;
     println!(
-        "| {name} | {threads} | {:.2} M | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
+        "| {name} | {threads} | {:.2} M | {:.2} M | {:.1} / {:.1} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
         s.rate / 1e6,
+        s.cpu_rate / 1e6,
+        s.touching,
+        s.entries,
         pct(s.neighbors),
         pct(s.contacts),
         pct(s.hydro),
@@ -87,15 +107,18 @@ fn report(name: &str, threads: usize, s: &Split) {
     );
 }
 
-fn split_of(dem: &Dem, wall: f64, psteps: f64, deposition: f64) -> Split {
+fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Split {
     let t = dem.timings;
     Split {
         rate: psteps / wall,
+        cpu_rate: psteps / cpu,
         neighbors: t.neighbors.as_secs_f64(),
         contacts: t.contacts.as_secs_f64(),
         hydro: t.hydro.as_secs_f64(),
         integrate: t.integrate.as_secs_f64(),
         deposition,
+        touching: dem.stats.contacts as f64 / dem.p.n_mobile() as f64,
+        entries: dem.neighbor_entries() as f64 / dem.p.n_mobile() as f64,
     }
 }
 
@@ -105,13 +128,13 @@ fn anchor(n: usize, friction: bool, threads: usize) -> Split {
         dem.step(1e-4, &FluidSource::None).expect("warm-up");
     }
     dem.timings = Default::default();
-    let t0 = Instant::now();
+    let (t0, c0) = (Instant::now(), cpu_seconds());
     let steps = 1000;
     for _ in 0..steps {
         dem.step(1e-4, &FluidSource::None).expect("anchor step");
     }
-    let wall = t0.elapsed().as_secs_f64();
-    split_of(&dem, wall, (dem.p.len() * steps) as f64, 0.0)
+    let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
+    split_of(&dem, wall, cpu, (dem.p.len() * steps) as f64, 0.0)
 }
 
 fn bed_params(threads: usize, n: usize) -> ParticleParams {
@@ -128,12 +151,12 @@ fn bed_collisions(bed: &Particles, threads: usize, steps: usize) -> Split {
     let dt = dem.cfg.dt;
     dem.step(dt, &FluidSource::None).unwrap();
     dem.timings = Default::default();
-    let t0 = Instant::now();
+    let (t0, c0) = (Instant::now(), cpu_seconds());
     for _ in 0..steps {
         dem.step(dt, &FluidSource::None).expect("bed step");
     }
-    let wall = t0.elapsed().as_secs_f64();
-    split_of(&dem, wall, (dem.p.n_mobile() * steps) as f64, 0.0)
+    let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
+    split_of(&dem, wall, cpu, (dem.p.n_mobile() * steps) as f64, 0.0)
 }
 
 fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, two_step: bool) -> Split {
@@ -151,16 +174,16 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
     let dt = substeps as f64 * role.config().dt;
     let mut out = NodeFields::zeros(role.outputs(), g.n_nodes());
     let mut dep = 0.0;
-    let t0 = Instant::now();
+    let (t0, c0) = (Instant::now(), cpu_seconds());
     for s in 0..couplings as u64 {
         role.advance(s, s as f64 * dt, dt, fields.as_ref()).expect("advance");
         let td = Instant::now();
         role.publish(out.as_mut()).expect("publish");
         dep += td.elapsed().as_secs_f64();
     }
-    let wall = t0.elapsed().as_secs_f64();
+    let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
     // deposition inside advance (φ for the bed surface) is counted in the remainder
-    let mut s = split_of(role.dem(), wall, (role.dem().p.n_mobile() * couplings * substeps as usize) as f64, dep);
+    let mut s = split_of(role.dem(), wall, cpu, (role.dem().p.n_mobile() * couplings * substeps as usize) as f64, dep);
     s.integrate = wall - s.neighbors - s.contacts - s.hydro - dep;
     s
 }
@@ -171,9 +194,9 @@ fn main() {
     let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
     println!(
-        "| case | threads | particle-steps/s | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
+        "| case | threads | particle-steps/s | per CPU-second | contacts / list entries per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     if only("anchor") {
         for threads in [1, 2] {
             report(

@@ -84,7 +84,7 @@ impl Spring {
             }
         }
         let kk = 3.0 - 2.0 * c + c * c - (t + d);
-        if !(c >= 0.0 && c < 2.0 && kk > 0.0 && kk < 4.0 && c.is_finite() && kk.is_finite()) {
+        if !((0.0..2.0).contains(&c) && kk > 0.0 && kk < 4.0) {
             return exact;
         }
         Self { k: kk * m_eff / (dt * dt), eta: c * m_eff / dt }

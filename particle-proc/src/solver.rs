@@ -25,6 +25,7 @@ use crate::particles::Particles;
 use crate::vec3::*;
 use rayon::prelude::*;
 use schemas::{CouplingGrid, Field, FieldsRef};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Where the fluid quantities at the particles come from.
 #[derive(Debug)]
@@ -100,13 +101,58 @@ struct Springs {
     wall: Vec<Spring>,
 }
 
+/// See [`Dem::dist2`]; `builds` is the neighbour-list build it belongs to.
+#[derive(Debug, Default)]
+struct EntryDist2 {
+    bits: Vec<AtomicU64>,
+    builds: u64,
+}
+
+impl EntryDist2 {
+    #[inline(always)]
+    fn get(&self, e: usize) -> f64 {
+        f64::from_bits(self.bits[e].load(Ordering::Relaxed))
+    }
+
+    #[inline(always)]
+    fn set(&self, e: usize, v: f64) {
+        self.bits[e].store(v.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// Per-step buffers, kept between steps so that a step allocates nothing.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    contacts: Vec<ContactSum>,
+    /// Hydrodynamic terms at the end of the step (all zero without hydrodynamics).
+    hydro: Vec<HydroForce>,
+    v_new: Vec<V3>,
+    w_new: Vec<V3>,
+}
+
+/// What the force pass of a step found: the step's counters and the first particle with a
+/// non-finite velocity. All exact reductions (sums of integers, maxima, first index), so
+/// they do not depend on the thread count.
+#[derive(Debug, Clone, Copy, Default)]
+struct ForceSummary {
+    contacts: u64,
+    max_overlap: f64,
+    torque_held: u64,
+    first_over: Option<usize>,
+}
+
 pub struct Dem {
     pub cfg: Config,
     pub p: Particles,
     law: ContactLaw,
     hydro: Hydro,
     nl: NeighborList,
+    /// Squared centre distance of every neighbour-list entry at the end of the last step
+    /// (the start of the next), so that a pair apart at both ends of a step costs one
+    /// distance; written by the row's owner only (relaxed atomics: plain loads and stores).
+    dist2: EntryDist2,
     springs: Springs,
+    scratch: Scratch,
     pool: rayon::ThreadPool,
     /// Translational inertia (β + C_m) V_p (C_m only with added mass), rotational I_p, body force.
     mass: Vec<f64>,
@@ -145,6 +191,14 @@ fn slip_mobility(n_contacts: u32, fixed: bool, rotation: bool, m: f64, inertia: 
     }
     let m_t = if rotation { m / (1.0 + m * r * r / inertia) } else { m };
     n_contacts.max(1) as f64 / m_t
+}
+
+/// The smaller of two optional particle indices (an order-free reduction).
+fn first(a: Option<usize>, b: Option<usize>) -> Option<usize> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        _ => a.or(b),
+    }
 }
 
 /// Stores the end-of-step forces of one particle and its accelerations a, α.
@@ -236,7 +290,14 @@ impl Dem {
             law,
             hydro,
             nl: NeighborList::new(skin),
+            dist2: EntryDist2::default(),
             springs: Springs { dt: f64::NAN, ..Default::default() },
+            scratch: Scratch {
+                contacts: vec![ContactSum::default(); n],
+                hydro: vec![HydroForce::default(); n],
+                v_new: vec![[0.0; 3]; n],
+                w_new: vec![[0.0; 3]; n],
+            },
             pool,
             mass,
             mass_phys,
@@ -256,6 +317,11 @@ impl Dem {
             p: particles,
             cfg,
         })
+    }
+
+    /// Entries of the neighbour list (each pair is listed from both sides).
+    pub fn neighbor_entries(&self) -> usize {
+        self.nl.list.len()
     }
 
     pub fn threads(&self) -> usize {
@@ -330,12 +396,14 @@ impl Dem {
         for (e, &j) in self.nl.neighbors(i).iter().enumerate() {
             let j = j as usize;
             let rj = 0.5 * p.d[j];
-            let (r0, r1) =
-                (min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly), min_image(p.x[i], p.x[j], dom.lx, dom.ly));
+            let r1 = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
+            let (s0, s1) = (self.dist2.get(first + e), dot(r1, r1));
+            self.dist2.set(first + e, s1);
             let reach2 = (ri + rj) * (ri + rj);
-            if dot(r0, r0) >= reach2 && dot(r1, r1) >= reach2 {
+            if s0 >= reach2 && s1 >= reach2 {
                 continue; // apart over the whole step
             }
+            let r0 = min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly);
             let bj = self.body_of(j, rj);
             let pair = Pair {
                 r0,
@@ -380,17 +448,23 @@ impl Dem {
             return [0.0; 3];
         }
         let dom = &self.cfg.domain;
-        let reach_add = 2.0 * v_max * dt;
+        // a partner closes at most at |v_i| + v_max: farther than that times dt, no onset
+        let reach_add = (norm(p.v[i]) + v_max) * dt;
         let first = self.nl.start[i] as usize;
         let mut f = [0.0; 3];
         for (e, &j) in self.nl.neighbors(i).iter().enumerate() {
             let j = j as usize;
-            let r = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
             let reach = 0.5 * (p.d[i] + p.d[j]);
-            if dot(r, r) >= (reach + reach_add) * (reach + reach_add) {
+            let s = self.dist2.get(first + e);
+            if s >= (reach + reach_add) * (reach + reach_add) {
                 continue;
             }
-            f = add(f, self.law.drift_force(r, reach, self.pair_spring(first + e, j), sub(p.v[i], p.v[j]), dt));
+            let r = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
+            let v_ij = sub(p.v[i], p.v[j]);
+            if s >= reach * reach && dot(v_ij, r) <= 0.0 {
+                continue; // apart and opening
+            }
+            f = add(f, self.law.drift_force(r, reach, self.pair_spring(first + e, j), v_ij, dt));
         }
         let ri = 0.5 * p.d[i];
         for r in [[0.0, 0.0, dom.z0 - p.x[i][2]], [0.0, 0.0, dom.z1 - p.x[i][2]]] {
@@ -399,6 +473,25 @@ impl Dem {
             }
         }
         f
+    }
+
+    /// Makes [`Dem::dist2`] hold the squared distances at the start-of-step positions `x_old`
+    /// (after a rebuild of the list, a prime or a restore).
+    fn refresh_dist2(&mut self) {
+        let (nl, x, dom) = (&self.nl, &self.x_old, &self.cfg.domain);
+        let bits: Vec<AtomicU64> = self.pool.install(|| {
+            (0..x.len())
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .flat_map_iter(|i| {
+                    nl.neighbors(i).iter().map(move |&j| {
+                        let r = min_image(x[i], x[j as usize], dom.lx, dom.ly);
+                        AtomicU64::new(dot(r, r).to_bits())
+                    })
+                })
+                .collect()
+        });
+        self.dist2 = EntryDist2 { bits, builds: nl.builds };
     }
 
     /// Contact constants of neighbour-list entry `e` (partner `j`).
@@ -460,30 +553,57 @@ impl Dem {
         };
     }
 
-    /// Adds the normal contact forces for the next position update (after the velocity
-    /// update, for a step of the matched length) to the stored contact forces and recomputes
-    /// a, α.
-    fn finish_forces(&mut self, cs: &mut [ContactSum], hs: &[HydroForce]) {
-        let n = self.p.len();
+    /// The force pass after the velocity update: adds the normal contact forces for the next
+    /// position update (for a step of the matched length, onset forces included) to the
+    /// contact sums in the scratch buffers, stores the end-of-step forces and a, α, the slip
+    /// mobilities, and sums up the step. `v_max` bounds the speed of every mobile particle.
+    fn finish_forces(&mut self, v_max: f64) -> ForceSummary {
+        let (mut dynm, mut mobility, mut sc) =
+            (std::mem::take(&mut self.dynm), std::mem::take(&mut self.mobility), std::mem::take(&mut self.scratch));
         let this = &*self;
         let dt = this.springs.dt;
-        let (v, fixed) = (&this.p.v, &this.p.fixed);
-        let fnorm: Vec<V3> = this.pool.install(|| {
-            // an exact maximum: does not depend on the reduction order
-            let v_max = (0..n).into_par_iter().filter(|&i| !fixed[i]).map(|i| norm(v[i])).reduce(|| 0.0, f64::max);
-            (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.drift_force_of(i, dt, v_max)).collect()
+        let rot = this.cfg.model.rotation;
+        let max_ov = this.cfg.max_overlap;
+        let (body, mass, inertia, fixed, mass_phys, d) =
+            (&this.body, &this.mass, &this.inertia, &this.p.fixed, &this.mass_phys, &this.p.d);
+        let summary = this.pool.install(|| {
+            (&mut dynm, &mut mobility, &mut sc.contacts, &sc.hydro)
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(CHUNK)
+                .map(|(i, (dy, mob, c, h))| {
+                    c.force = add(c.force, this.drift_force_of(i, dt, v_max));
+                    store_forces(dy, c, h, fixed[i], rot, body[i], mass[i], inertia[i]);
+                    *mob = slip_mobility(c.n_contacts, fixed[i], rot, mass_phys[i], inertia[i], 0.5 * d[i]);
+                    ForceSummary {
+                        contacts: c.n_contacts as u64,
+                        max_overlap: c.max_overlap,
+                        torque_held: h.torque_held as u64,
+                        first_over: (c.max_overlap > max_ov).then_some(i),
+                    }
+                })
+                .reduce(ForceSummary::default, |a, b| ForceSummary {
+                    contacts: a.contacts + b.contacts,
+                    max_overlap: a.max_overlap.max(b.max_overlap),
+                    torque_held: a.torque_held + b.torque_held,
+                    first_over: first(a.first_over, b.first_over),
+                })
         });
-        let rot = self.cfg.model.rotation;
-        let (body, mass, inertia, fixed) = (&self.body, &self.mass, &self.inertia, &self.p.fixed);
-        let (dynm, mobility) = (&mut self.dynm, &mut self.mobility);
-        let (mass_phys, d) = (&self.mass_phys, &self.p.d);
+        (self.dynm, self.mobility, self.scratch) = (dynm, mobility, sc);
+        summary
+    }
+
+    /// Largest speed of a mobile particle (an exact maximum: independent of the thread count).
+    fn max_speed(&self) -> f64 {
+        let (v, fixed) = (&self.p.v, &self.p.fixed);
         self.pool.install(|| {
-            (dynm, cs, mobility).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (dy, c, mob))| {
-                c.force = add(c.force, fnorm[i]);
-                store_forces(dy, c, &hs[i], fixed[i], rot, body[i], mass[i], inertia[i]);
-                *mob = slip_mobility(c.n_contacts, fixed[i], rot, mass_phys[i], inertia[i], 0.5 * d[i]);
-            })
-        });
+            (0..v.len())
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .filter(|&i| !fixed[i])
+                .map(|i| norm(v[i]))
+                .reduce(|| 0.0, f64::max)
+        })
     }
 
     fn rebuild_if_needed(&mut self) {
@@ -504,16 +624,17 @@ impl Dem {
         self.x_old.clone_from(&self.p.x);
         self.v_pred.clone_from(&self.p.v);
         self.w_pred.clone_from(&self.p.omega);
-        let n = self.p.len();
+        self.refresh_dist2();
+        let mut sc = std::mem::take(&mut self.scratch);
         let this = &*self;
-        let (mut cs, hs): (Vec<ContactSum>, Vec<HydroForce>) = this.pool.install(|| {
-            (0..n)
-                .into_par_iter()
-                .with_min_len(CHUNK)
-                .map(|i| (this.contacts_of(i, 0.0), this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i])))
-                .unzip()
+        this.pool.install(|| {
+            (&mut sc.contacts, &mut sc.hydro).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (c, h))| {
+                *c = this.contacts_of(i, 0.0);
+                *h = this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i]);
+            })
         });
-        self.finish_forces(&mut cs, &hs);
+        self.scratch = sc;
+        self.finish_forces(self.max_speed());
         self.primed = true;
     }
 
@@ -542,49 +663,55 @@ impl Dem {
         store_forces(&mut self.dynm[i], c, h, fixed, rot, self.body[i], self.mass[i], self.inertia[i]);
     }
 
-    /// One DEM step of length `dt`.
+    /// One DEM step of length `dt`: drift (pass 1), neighbour list, hydrodynamic terms
+    /// (pass 2, when enabled), contact impulses and velocity update (pass 3, into separate
+    /// buffers: the contacts read the neighbours' start-of-step velocities), forces for the
+    /// next drift (pass 4).
     pub fn step(&mut self, dt: f64, fluid: &FluidSource<'_>) -> Result<(), StepError> {
         if !self.primed {
             self.prime(fluid);
         }
         let t_start = std::time::Instant::now();
-        let n = self.p.len();
         let dom = self.cfg.domain;
         let rotation = self.cfg.model.rotation;
-        // 1. drift and predictors
-        {
+        // 1. drift and predictors; the first particle outside the domain or not finite
+        let left = {
             let dynm = &self.dynm;
             let fixed = &self.p.fixed;
             let (x, v, w) = (&mut self.p.x, &self.p.v, &self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
             self.pool.install(|| {
-                (x, xo, vp, wp).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (x, xo, vp, wp))| {
-                    *xo = *x;
-                    if fixed[i] {
-                        *vp = [0.0; 3];
-                        *wp = [0.0; 3];
-                        return;
-                    }
-                    let a = dynm[i].acc;
-                    let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
-                    xn[0] = xn[0].rem_euclid(dom.lx);
-                    xn[1] = xn[1].rem_euclid(dom.ly);
-                    // rem_euclid can round up to l itself
-                    if xn[0] >= dom.lx {
-                        xn[0] = 0.0;
-                    }
-                    if xn[1] >= dom.ly {
-                        xn[1] = 0.0;
-                    }
-                    *x = xn;
-                    *vp = axpy(v[i], dt, a);
-                    *wp = if rotation { axpy(w[i], dt, dynm[i].alpha) } else { [0.0; 3] };
-                });
-            });
-        }
-        if let Some(i) = self.pool.install(|| {
-            self.p.x.par_iter().position_first(|x| !(x.iter().all(|c| c.is_finite()) && x[2] > dom.z0 && x[2] < dom.z1))
-        }) {
+                (x, xo, vp, wp)
+                    .into_par_iter()
+                    .enumerate()
+                    .with_min_len(CHUNK)
+                    .map(|(i, (x, xo, vp, wp))| {
+                        *xo = *x;
+                        if fixed[i] {
+                            *vp = [0.0; 3];
+                            *wp = [0.0; 3];
+                            return None;
+                        }
+                        let a = dynm[i].acc;
+                        let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
+                        xn[0] = xn[0].rem_euclid(dom.lx);
+                        xn[1] = xn[1].rem_euclid(dom.ly);
+                        // rem_euclid can round up to l itself
+                        if xn[0] >= dom.lx {
+                            xn[0] = 0.0;
+                        }
+                        if xn[1] >= dom.ly {
+                            xn[1] = 0.0;
+                        }
+                        *x = xn;
+                        *vp = axpy(v[i], dt, a);
+                        *wp = if rotation { axpy(w[i], dt, dynm[i].alpha) } else { [0.0; 3] };
+                        (!(xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1)).then_some(i)
+                    })
+                    .reduce(|| None, first)
+            })
+        };
+        if let Some(i) = left {
             let x = self.p.x[i];
             let (quantity, value) =
                 if x.iter().all(|c| c.is_finite()) { ("z", x[2]) } else { ("x", x[0] + x[1] + x[2]) };
@@ -598,87 +725,83 @@ impl Dem {
         let t0 = std::time::Instant::now();
         // 2. neighbours
         self.rebuild_if_needed();
+        if self.dist2.builds != self.nl.builds || self.dist2.bits.len() != self.nl.list.len() {
+            self.refresh_dist2();
+        }
         self.match_springs(dt);
         let t1 = std::time::Instant::now();
-        // 3. contacts and hydrodynamics
+        // 3. hydrodynamic terms at (x_{n+1}, v*)
+        let mut sc = std::mem::take(&mut self.scratch);
+        let mut dynm = std::mem::take(&mut self.dynm);
         let this = &*self;
-        let mut cs: Vec<ContactSum> =
-            this.pool.install(|| (0..n).into_par_iter().with_min_len(CHUNK).map(|i| this.contacts_of(i, dt)).collect());
-        let t2 = std::time::Instant::now();
-        let hs: Vec<HydroForce> = if this.cfg.model.hydrodynamic() {
+        if this.cfg.model.hydrodynamic() {
             this.pool.install(|| {
-                (0..n)
-                    .into_par_iter()
-                    .with_min_len(CHUNK)
-                    .map(|i| this.hydro_at(fluid, i, this.p.x[i], this.v_pred[i], this.w_pred[i]))
-                    .collect()
-            })
-        } else {
-            vec![HydroForce::default(); n]
-        };
-        let t3 = std::time::Instant::now();
-        self.timings.neighbors += t1 - t0;
-        self.timings.contacts += t2 - t1;
-        self.timings.hydro += t3 - t2;
-        // 4. velocity update
-        let c_m_v = self.cfg.model.added_mass;
-        {
-            let (mass, inertia, body, fixed, d) = (&self.mass, &self.inertia, &self.body, &self.p.fixed, &self.p.d);
-            let (v, w, dynm) = (&mut self.p.v, &mut self.p.omega, &mut self.dynm);
-            self.pool.install(|| {
-                (v, w, dynm).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (v, w, dy))| {
-                    if fixed[i] {
-                        return;
-                    }
-                    let (c, h) = (&cs[i], &hs[i]);
-                    let imp = add(add(c.impulse, scale(add(dy.fh, h.force), 0.5 * dt)), scale(body[i], dt));
-                    let vn = axpy(*v, 1.0 / mass[i], imp);
-                    let mut fbi = scale(add(dy.ffb, h.feedback), 0.5 * dt);
-                    if c_m_v {
-                        fbi = axpy(fbi, -C_M * volume(d[i]), sub(vn, *v)); // −C_m V_p dv/dt (eq. 21)
-                    }
-                    dy.fb_impulse = add(dy.fb_impulse, fbi);
-                    *v = vn;
-                    if rotation {
-                        let ang = add(c.ang_impulse, scale(add(dy.th, h.torque), 0.5 * dt));
-                        *w = axpy(*w, 1.0 / inertia[i], ang);
-                    }
-                });
+                sc.hydro.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, h)| {
+                    *h = this.hydro_at(fluid, i, this.p.x[i], this.v_pred[i], this.w_pred[i]);
+                })
             });
         }
-        let t4 = std::time::Instant::now();
-        let mut stats = StepStats { neighbor_builds: self.nl.builds, ..Default::default() };
-        self.finish_forces(&mut cs, &hs);
-        // integer sums and maxima: exact, so the reduction order does not matter
-        (stats.contacts, stats.max_overlap) = self.pool.install(|| {
-            cs.par_iter()
-                .map(|c| (c.n_contacts as u64, c.max_overlap))
-                .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+        let t2 = std::time::Instant::now();
+        // 4. contact impulses and velocity update; the largest new speed, the first non-finite
+        let c_m_v = this.cfg.model.added_mass;
+        let (mass, inertia, body, fixed, d) = (&this.mass, &this.inertia, &this.body, &this.p.fixed, &this.p.d);
+        let (v, w) = (&this.p.v, &this.p.omega);
+        let (v_max, bad) = this.pool.install(|| {
+            (&mut sc.contacts, &sc.hydro, &mut sc.v_new, &mut sc.w_new, &mut dynm)
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(CHUNK)
+                .map(|(i, (c, h, vn, wn, dy))| {
+                    *c = this.contacts_of(i, dt);
+                    if fixed[i] {
+                        (*vn, *wn) = (v[i], w[i]);
+                        return (0.0, None);
+                    }
+                    let imp = add(add(c.impulse, scale(add(dy.fh, h.force), 0.5 * dt)), scale(body[i], dt));
+                    *vn = axpy(v[i], 1.0 / mass[i], imp);
+                    let mut fbi = scale(add(dy.ffb, h.feedback), 0.5 * dt);
+                    if c_m_v {
+                        fbi = axpy(fbi, -C_M * volume(d[i]), sub(*vn, v[i])); // −C_m V_p dv/dt (eq. 21)
+                    }
+                    dy.fb_impulse = add(dy.fb_impulse, fbi);
+                    *wn = if rotation {
+                        let ang = add(c.ang_impulse, scale(add(dy.th, h.torque), 0.5 * dt));
+                        axpy(w[i], 1.0 / inertia[i], ang)
+                    } else {
+                        w[i]
+                    };
+                    let finite = vn.iter().chain(wn.iter()).all(|c| c.is_finite());
+                    (norm(*vn), (!finite).then_some(i))
+                })
+                .reduce(|| (0.0, None), |a, b| (a.0.max(b.0), first(a.1, b.1)))
         });
-        stats.torque_held = self.pool.install(|| hs.par_iter().map(|h| h.torque_held as u64).sum());
-        let finish = t4.elapsed();
-        self.timings.contacts += finish;
-        self.timings.integrate += t_start.elapsed() - (t3 - t0) - finish;
-        self.torque_held_total += stats.torque_held;
-        self.stats = stats;
+        std::mem::swap(&mut self.p.v, &mut sc.v_new);
+        std::mem::swap(&mut self.p.omega, &mut sc.w_new);
+        (self.scratch, self.dynm) = (sc, dynm);
+        // 5. forces for the next drift
+        let summary = self.finish_forces(v_max);
+        let t3 = std::time::Instant::now();
+        self.timings.neighbors += t1 - t0;
+        self.timings.hydro += t2 - t1;
+        self.timings.contacts += t3 - t2;
+        self.timings.integrate += t0 - t_start;
+        self.stats = StepStats {
+            contacts: summary.contacts,
+            max_overlap: summary.max_overlap,
+            torque_held: summary.torque_held,
+            neighbor_builds: self.nl.builds,
+        };
+        self.torque_held_total += summary.torque_held;
         self.time += dt;
         self.steps += 1;
-        if stats.max_overlap > self.cfg.max_overlap {
-            let i = (0..n).find(|&i| cs[i].max_overlap > self.cfg.max_overlap).unwrap_or(0);
+        if let Some(i) = summary.first_over {
             return Err(StepError {
                 index: i,
                 quantity: "overlap",
-                value: cs[i].max_overlap,
+                value: self.scratch.contacts[i].max_overlap,
                 message: format!("overlap / d_p above collision.max_overlap = {}", self.cfg.max_overlap),
             });
         }
-        let (v, w) = (&self.p.v, &self.p.omega);
-        let bad = self.pool.install(|| {
-            (0..n)
-                .into_par_iter()
-                .with_min_len(CHUNK)
-                .position_first(|i| !(v[i].iter().chain(&w[i]).all(|c| c.is_finite())))
-        });
         if let Some(i) = bad {
             return Err(StepError {
                 index: i,
