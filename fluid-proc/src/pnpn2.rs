@@ -373,35 +373,40 @@ impl PnPn2 {
         }
     }
 
-    /// Solve E x = f by PCG from the initial guess x (f projected onto the complement of
-    /// the constant null vector; x returned with zero GL mean).
-    pub fn solve(&self, f: &[f64], x: &mut [f64], tol: f64, max_iter: usize) -> SolveReport {
-        let mean = f.iter().sum::<f64>() / f.len() as f64;
+    /// Solve E x = f by PCG (f projected onto the complement of the constant null vector;
+    /// x returned with zero GL mean). Jacobi: from x = 0. FDM: from x = FDM⁻¹ f, the exact
+    /// solution up to round-off, so PCG only checks its residual (0 iterations unless that
+    /// is above `tol`).
+    pub fn solve(&self, f: &[f64], tol: f64, max_iter: usize) -> (Vec<f64>, SolveReport) {
+        let n = f.len();
+        let mean = f.iter().sum::<f64>() / n as f64;
         let f: Vec<f64> = f.iter().map(|v| v - mean).collect();
         let apply = |p: &[f64], ep: &mut [f64]| ep.copy_from_slice(&self.apply_e(p));
+        let mut x = vec![0.0; n];
         let report = match &self.precond {
             Precond::Fdm(fdm) => {
                 // Fdm::solve overwrites its input: copy r first
-                let (mut rr, mut tmp) = (vec![0.0; f.len()], vec![0.0; f.len()]);
-                let precond = |r: &[f64], z: &mut [f64]| {
+                let (mut rr, mut tmp) = (vec![0.0; n], vec![0.0; n]);
+                let mut precond = |r: &[f64], z: &mut [f64]| {
                     rr.copy_from_slice(r);
                     fdm.solve(&mut rr, 0.0, 1.0, z, &mut tmp);
                 };
-                pcg::cg(apply, precond, &f, x, tol, max_iter)
+                precond(&f, &mut x);
+                pcg::cg(apply, precond, &f, &mut x, tol, max_iter)
             }
             Precond::Jacobi(inv) => pcg::cg(
                 apply,
                 |r, z| z.par_iter_mut().zip(r.par_iter().zip(inv.par_iter())).for_each(|(z, (r, m))| *z = r * m),
                 &f,
-                x,
+                &mut x,
                 tol,
                 max_iter,
             ),
         };
         let vol: f64 = self.weights.iter().sum();
-        let xm = pcg::dot(x, &self.weights) / vol;
+        let xm = pcg::dot(&x, &self.weights) / vol;
         x.par_iter_mut().for_each(|v| *v -= xm);
-        report
+        (x, report)
     }
 
     /// ∇p at the GLL nodes: the derivative of each element's pressure polynomial, averaged
@@ -494,7 +499,7 @@ mod tests {
     /// to 1e-13, positive semi-definite, and its only null vector is the constant pressure
     /// (smallest eigenvalue < 1e-12 λ_max with a constant eigenvector, the next > 1e-4
     /// λ_max), for no-slip/free-slip and free-slip/free-slip walls. The separable
-    /// fast-diagonalisation preconditioner inverts it (1 iteration to 1e-12) and Jacobi-PCG
+    /// fast-diagonalisation preconditioner inverts it (residual 1e-12 from its start) and Jacobi-PCG
     /// reaches the same solution.
     #[test]
     fn pressure_operator_is_spd_up_to_the_constant() {
@@ -522,12 +527,10 @@ mod tests {
             assert!(spread < 1e-10, "{walls:?}: null vector not constant ({spread})");
             // solves: FDM-preconditioned vs Jacobi
             let f: Vec<f64> = (0..np).map(|i| ((i * 31) % 17) as f64 - 8.0).collect();
-            let mut x1 = vec![0.0; np];
-            let r1 = op.solve(&f, &mut x1, 1e-12, 50);
-            assert!(r1.iterations <= 2 && r1.residual <= 1e-12, "{r1:?}");
+            let (x1, r1) = op.solve(&f, 1e-12, 50);
+            assert!(r1.iterations <= 1 && r1.residual <= 1e-12, "{r1:?}");
             let jac = PnPn2::new(&m, walls, false, 1).unwrap();
-            let mut x2 = vec![0.0; np];
-            let r2 = jac.solve(&f, &mut x2, 1e-12, 5000);
+            let (x2, r2) = jac.solve(&f, 1e-12, 5000);
             assert!(r2.residual <= 1e-12 && r2.iterations > 5, "{r2:?}");
             let xs = x1.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
             assert!(x1.iter().zip(&x2).all(|(a, b)| (a - b).abs() < 1e-9 * xs));

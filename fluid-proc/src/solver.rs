@@ -238,9 +238,7 @@ impl FluidSolver {
             });
         }
         let f: Vec<f64> = pn2.div(&r).iter().map(|v| -v).collect();
-        let mut p = vec![0.0; pn2.n_p()];
-        pn2.solve(&f, &mut p, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter);
-        p
+        pn2.solve(&f, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter).0
     }
 
     pub fn n(&self) -> usize {
@@ -627,8 +625,7 @@ impl FluidSolver {
             Some(qw) => du.iter().zip(&qw).map(|(d, q)| c0 * (q - d)).collect(),
             None => du.iter().map(|d| -c0 * d).collect(),
         };
-        let mut dp = vec![0.0; pn2.n_p()];
-        let pressure = pn2.solve(&f, &mut dp, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter);
+        let (dp, pressure) = pn2.solve(&f, self.cfg.params.pcg_tol, self.cfg.params.pcg_max_iter);
         pn2.add_grad(&mut u_new, 1.0 / c0, &dp);
         let mut p = std::mem::take(&mut self.state.p);
         axpy(&mut p, 1.0, &dp);

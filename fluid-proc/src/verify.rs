@@ -103,16 +103,17 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     push(Row::new("divergence_phi", "max |u - u_exact| / max |u_exact|, N=12", uerr, 0.0, 1e-6), &mut rows);
     // PN–PN−2: the weak constraint D u = Q̃ holds at every step to the pressure-solve
     // tolerance (pcg_tol = 1e-10: residual ≤ 10 × 1e-10 of max |Q|), with the exact FDM
-    // inverse of E as preconditioner (1 iteration) and with Jacobi on diag(E) (a shorter
-    // run: 20 steps); the velocity error is spectral as for PN–PN.
+    // inverse of E as preconditioner (its start already meets the tolerance: 0 PCG
+    // iterations, ≤ 1 allowed) and with Jacobi on diag(E) (a shorter run: 20 steps); the
+    // velocity error is spectral as for PN–PN.
     let r = cases::divergence_case(12, 2, 0.01, 1.0, PnPn2, SolverKind::Fdm)?;
     let case = "divergence_phi_pn_pn2";
     push(
         Row::new(
             case,
             format!(
-                "max over steps of max|D u - Q~|/w / max |Q|, N=12, FDM-preconditioned PCG ({} it, residual {:.1e})",
-                r.pressure.iterations, r.pressure.residual
+                "max over steps of max|D u - Q~|/w / max |Q|, N=12, FDM-preconditioned PCG (residual {:.1e})",
+                r.pressure.residual
             ),
             r.div_step,
             0.0,
@@ -121,13 +122,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
         &mut rows,
     );
     push(
-        Row::new(
-            case,
-            "PCG iterations per step (FDM of E preconditioner), max",
-            r.pressure.iterations as f64,
-            1.0,
-            1.0,
-        ),
+        Row::new(case, "PCG iterations per step after the FDM start, max", r.pressure.iterations as f64, 0.0, 1.0),
         &mut rows,
     );
     push(Row::new(case, "max |u - u_exact| / max |u_exact|, N=12", r.u_error, 0.0, 1e-6), &mut rows);

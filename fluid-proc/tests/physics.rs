@@ -70,9 +70,9 @@ fn pn_pn2_laminar_channels_and_taylor_green() {
 
 /// PN–PN−2 on the manufactured φ_f case (eq. 42): every step keeps the weak constraint
 /// D u = Q̃ to the pressure-solver tolerance (pcg_tol = 1e-10; the residual relative to
-/// max |Q| ≤ 10 × 1e-10) with the FDM-preconditioned PCG (≤ 2 iterations: the
-/// preconditioner is the exact inverse of E) and with Jacobi-PCG (N = 6: tens of
-/// iterations); the velocity error falls with N as for PN–PN (< 1e-6 at N = 12; PN–PN
+/// max |Q| ≤ 10 × 1e-10) with the FDM-preconditioned PCG (≤ 1 iteration: its start, the
+/// FDM inverse of E applied to the right-hand side, is exact to round-off) and with
+/// Jacobi-PCG (N = 6: tens of iterations); the velocity error falls with N as for PN–PN (< 1e-6 at N = 12; PN–PN
 /// 2.2e-7, measured 2.0e-7).
 #[test]
 fn pn_pn2_divergence_holds_to_the_solver_tolerance() {
@@ -83,7 +83,7 @@ fn pn_pn2_divergence_holds_to_the_solver_tolerance() {
         assert!(r.div_step <= 1e-9 && r.pressure.residual <= 1e-10, "{r:?}");
         match kind {
             SolverKind::Fdm => {
-                assert!(r.pressure.iterations <= 2, "{r:?}");
+                assert!(r.pressure.iterations <= 1, "{r:?}");
                 assert!(r.u_error <= last, "{r:?}");
                 last = r.u_error;
             }
