@@ -90,13 +90,16 @@ fn restart_continues_bit_for_bit(p: FluidParams) {
 
 #[test]
 fn same_inputs_and_threads_give_identical_results() {
-    for threads in [1, 2] {
-        let mk = || {
-            let mut r = FluidRole::new(small(threads).validate().unwrap(), all_outputs(), true).unwrap();
-            run(&mut r, 0, 5, 2e-3);
-            r.checkpoint()
-        };
-        assert_eq!(mk(), mk(), "threads = {threads}");
+    for splitting in [Splitting::PnPn, Splitting::PnPn2] {
+        for threads in [1, 2] {
+            let mk = || {
+                let p = FluidParams { splitting, ..small(threads) };
+                let mut r = FluidRole::new(p.validate().unwrap(), all_outputs(), true).unwrap();
+                run(&mut r, 0, 5, 2e-3);
+                r.checkpoint()
+            };
+            assert_eq!(mk(), mk(), "{splitting:?}, threads = {threads}");
+        }
     }
 }
 
