@@ -6,14 +6,18 @@
 //! 2. contacts over the step: impulse `J` and angular impulse `L` (see [`crate::contact`]),
 //!    the hydrodynamic force at `(x_{n+1}, v*)` (trapezoid with the one at `n`);
 //! 3. `v_{n+1} = v_n + [J + ½Δt (F_h,n + F_h,n+1) + Δt F_b]/m_eff`, the same for ω with `I_p`;
-//! 4. `a_{n+1}`, `α_{n+1}` from the instantaneous forces at `(x_{n+1}, v*)`.
+//! 4. `a_{n+1}`, `α_{n+1}` from the instantaneous forces at `(x_{n+1}, v_{n+1})`, with the
+//!    onset force of pairs that will touch within the next step.
 //!
 //! Without velocity-dependent forces this is velocity Verlet; the contact impulses stay
-//! second order through contact onset and release. The order is measured in `verify`
-//! (restitution vs steps per contact, Stokes settling transient vs Δt).
+//! second order through contact onset and release, and the contact constants are matched to
+//! Δt so that a contact's decay and phase per step are exact ([`crate::contact::Spring`]).
+//! The order is measured in `verify` (restitution vs steps per contact, Stokes settling
+//! transient vs Δt).
 //!
 //! Parallel loops are gathers per particle with a fixed summation order (neighbour rows are
-//! sorted by index), so 1 and N threads give bit-identical trajectories.
+//! sorted by index), so 1 and N threads give bit-identical trajectories; reductions are
+//! exact (integer sums, maxima, first indices).
 
 use crate::contact::{Body, ContactLaw, ContactSum, Pair, Spring, damping_ratio};
 use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
@@ -926,7 +930,10 @@ impl Dem {
                 )
             })
             .collect();
+        // derived per-entry data belongs to the old list: rebuilt from the restored state
         self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
+        self.dist2 = EntryDist2::default();
+        self.springs = Springs { dt: f64::NAN, ..Default::default() };
         self.rebuild_if_needed();
         Ok(&rest[need..])
     }
