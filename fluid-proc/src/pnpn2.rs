@@ -18,8 +18,8 @@
 //! E = Kx⊗My⊗Mz + Mx⊗Ky⊗Mz + Mx⊗My⊗Kz with K_d = (W J D̂) B_d⁻¹ (W J D̂)ᵀ and
 //! M_d = (W J) B_d⁻¹ (W J)ᵀ (the z factors of the u, v mask in Mz, of the w mask in Kz).
 //! Fast diagonalisation of these 1-D factors ([`Fdm::separable`]) is an exact inverse of E
-//! and serves as the preconditioner of its PCG (`solver = fdm`); `solver = pcg` uses Jacobi
-//! on diag(E). The only null vector of E on the periodic box with walls is the constant
+//! and serves as the preconditioner of its PCG (`solver = fdm`; the PCG starts from the
+//! FDM solution and checks its residual); `solver = pcg` uses Jacobi on diag(E). The only null vector of E on the periodic box with walls is the constant
 //! pressure; right-hand sides are projected onto its complement.
 //!
 //! The pressure gradient at the GLL nodes (the coupling output ∇p) is the derivative of
@@ -248,16 +248,8 @@ impl PnPn2 {
                 .collect()
         };
         let (bz_uv, bz_w) = (z_mask(dirichlet_uv), z_mask([true, true]));
-        let outer = |z: &[f64]| -> Vec<f64> {
-            let (bx, by) = (&ax[0].inv_mass, &ax[1].inv_mass);
-            (0..dims_u.iter().product())
-                .map(|p| {
-                    let (i, j, k) = (p % dims_u[0], (p / dims_u[0]) % dims_u[1], p / (dims_u[0] * dims_u[1]));
-                    bx[i] * by[j] * z[k]
-                })
-                .collect()
-        };
-        let inv_mass = [outer(&bz_uv), outer(&bz_uv), outer(&bz_w)];
+        let (bx, by) = (&ax[0].inv_mass, &ax[1].inv_mass);
+        let inv_mass = [kron(bx, by, &bz_uv), kron(bx, by, &bz_uv), kron(bx, by, &bz_w)];
         let weights = kron(&ax[0].weights, &ax[1].weights, &ax[2].weights);
         // the separable factors of E (module notes)
         let k = [ax[0].der_w.gram(&ax[0].inv_mass), ax[1].der_w.gram(&ax[1].inv_mass), ax[2].der_w.gram(&bz_w)];
@@ -284,11 +276,6 @@ impl PnPn2 {
     /// Pressure unknowns: Ex Ey Ez (N − 1)³, x fastest over the GL grid.
     pub fn n_p(&self) -> usize {
         self.weights.len()
-    }
-
-    /// The GL pressure grid: (Ex (N − 1), Ey (N − 1), Ez (N − 1)).
-    pub fn dims_p(&self) -> [usize; 3] {
-        self.dims_p
     }
 
     /// Coordinates (x, y, z) of GL pressure node `i`.

@@ -250,11 +250,6 @@ impl FluidSolver {
         self.pn2.as_ref().map_or(self.n(), PnPn2::n_p)
     }
 
-    /// The PN–PN−2 operators, if that splitting is configured.
-    pub fn pn2(&self) -> Option<&PnPn2> {
-        self.pn2.as_ref()
-    }
-
     /// The coupling grid: the unique GLL nodes (nx = Ex N, ny = Ey N, nz = Ez N + 1) with
     /// their assembled 1-D quadrature weights (Σ f w = the GLL quadrature of ∫ f dV).
     pub fn coupling_grid(&self) -> schemas::CouplingGrid {
