@@ -1,7 +1,11 @@
 //! SEM benchmark (not a test): ns per grid point per time step, whole step and per
-//! operator/solve, at N = 5, 7, 9 on two meshes with 1 and 2 threads; a STREAM-like triad
-//! for the bandwidth roofline; the Nek5000 anchor case (../shared/anchors/README.md); the
+//! operator/solve, at N = 5, 7, 9 on two meshes with 1 and 2 threads, each operator's
+//! fraction of its roofline; the Nek5000 anchor case (../shared/anchors/README.md); the
 //! paper-size mesh (memory and seconds per step); the error-vs-cost trade.
+//!
+//! Roofline of an operator: max(bytes / triad bandwidth, flops / FMA peak) per unique point,
+//! with the bandwidth of a STREAM-like triad and the peak of an FMA microkernel measured in
+//! the same run at the same thread count (see [`Roof`]).
 //!
 //! `cargo bench -p fluid-proc --bench sem -- [ops] [anchor] [paper] [trade]` (default: ops anchor).
 
@@ -25,11 +29,21 @@ fn time(reps: usize, mut f: impl FnMut()) -> f64 {
     v[reps / 2]
 }
 
+/// The 1-minute load average (`uptime`), to print with every number.
+fn load() -> f64 {
+    let s = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    s.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+}
+
 /// STREAM triad a = b + s c on 3 × 32 MB arrays, GB/s (24 bytes per element).
 fn triad(threads: usize) -> f64 {
     use rayon::prelude::*;
     let n = 4 << 20;
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = pool(threads);
     let (mut a, b, c) = (vec![0.0f64; n], vec![1.0f64; n], vec![2.0f64; n]);
     let t = pool.install(|| {
         time(9, || {
@@ -42,6 +56,75 @@ fn triad(threads: usize) -> f64 {
     });
     std::hint::black_box(&a);
     24.0 * n as f64 / t / 1e9
+}
+
+/// 16 independent chains of 8-wide FMAs per thread (AVX-512, 4-cycle latency, two FMA
+/// ports: 8 chains in flight saturate both), GFLOP/s over `threads` threads.
+fn fma_peak(threads: usize) -> f64 {
+    use rayon::prelude::*;
+    #[target_feature(enable = "avx512f")]
+    fn chains(iters: usize) -> f64 {
+        use std::arch::x86_64::*;
+        // opaque values: a constant fixed point would let LLVM drop the loop
+        let bb = std::hint::black_box;
+        let (a, b) = (_mm512_set1_pd(bb(0.999_999_9)), _mm512_set1_pd(bb(1e-7)));
+        let mut acc = [_mm512_set1_pd(bb(0.5)); 16];
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = _mm512_fmadd_pd(*x, a, b);
+            }
+        }
+        acc.iter().map(|&x| _mm512_reduce_add_pd(x)).sum()
+    }
+    if !is_x86_feature_detected!("avx512f") {
+        return f64::NAN;
+    }
+    let iters = 20_000_000;
+    let t = pool(threads).install(|| {
+        time(5, || {
+            // SAFETY: the CPU has AVX-512F (checked above).
+            let s: f64 = (0..threads).into_par_iter().map(|_| unsafe { chains(iters) }).sum();
+            std::hint::black_box(s);
+        })
+    });
+    (threads * iters * 16 * 8 * 2) as f64 / t / 1e9
+}
+
+/// The machine at one thread count: triad bandwidth (GB/s) and FMA peak (GFLOP/s).
+#[derive(Clone, Copy)]
+struct Roof {
+    bw: f64,
+    peak: f64,
+}
+
+impl Roof {
+    /// The roofline time of an operator moving `bytes` and computing `flops` per point, ns.
+    fn bound(self, bytes: f64, flops: f64) -> f64 {
+        (bytes / self.bw).max(flops / self.peak)
+    }
+}
+
+/// Least traffic and flops per unique point of each operator (bench doc: "what counts").
+struct OpCost {
+    name: &'static str,
+    bytes: f64,
+    flops: f64,
+}
+
+fn op_costs(s: &FluidSolver) -> [OpCost; 4] {
+    let mesh = &s.ops.mesh;
+    let nf = mesh.gll.order as f64;
+    let [nx, ny, nz] = mesh.dims();
+    let n = s.n() as f64;
+    let n_el: usize = mesh.axes.iter().map(|a| a.n_el).product();
+    let axis = 2.0 * (nf + 1.0).powi(2) / nf;
+    let conv = fluid_proc::dealias::Dealias::new(mesh).flops_per_element() * n_el as f64 / n;
+    [
+        OpCost { name: "derivative (one axis)", bytes: 16.0, flops: axis },
+        OpCost { name: "Helmholtz apply", bytes: 16.0, flops: 3.0 * axis + 12.0 },
+        OpCost { name: "FDM solve", bytes: 16.0, flops: 4.0 * (nx + ny + nz) as f64 + 5.0 },
+        OpCost { name: "convect (3/2)", bytes: 48.0, flops: conv },
+    ]
 }
 
 fn channel(order: usize, el: [usize; 3], threads: usize, dealias: bool) -> FluidParams {
@@ -77,19 +160,18 @@ fn peak_rss_gib() -> f64 {
         / (1024.0 * 1024.0)
 }
 
-/// Per-operator and whole-step cost, ns per unique point.
-fn ops_table(bw1: f64, bw2: f64) {
+/// Per-operator and whole-step cost, ns per unique point, with the fraction of the roofline.
+fn ops_table(roof: [Roof; 2]) {
+    println!("\n## Operators and step (ns per unique grid point; in brackets the fraction of the roofline)\n");
     println!(
-        "\n## Operators and step (ns per unique grid point; roofline = 16 B/point (read input, write output) at the triad bandwidth)\n"
+        "| N | elements | points | threads | load | deriv x | deriv y | deriv z | Helmholtz apply | FDM solve | convect (3/2) | step |"
     );
-    println!(
-        "| N | elements | points | threads | deriv x | deriv y | deriv z | Helmholtz apply | FDM solve | convect (3/2) | step | deriv z % roofline | Helmholtz % roofline |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut bounds = vec![];
     for el in [[4, 4, 4], [8, 6, 8]] {
         for order in [5, 7, 9] {
             for threads in [1, 2] {
-                let bw = if threads == 1 { bw1 } else { bw2 };
+                let r = roof[threads - 1];
                 let cfg = channel(order, [el[0], el[2], el[1]], threads, true).validate().unwrap();
                 let mut s = FluidSolver::new(cfg).unwrap();
                 let n = s.n();
@@ -97,34 +179,55 @@ fn ops_table(bw1: f64, bw2: f64) {
                 let (mut out, mut tmp) = (vec![0.0; n], vec![0.0; n]);
                 let per = |t: f64| t / n as f64 * 1e9;
                 let d: Vec<f64> =
-                    (0..3).map(|ax| per(s.install(|| time(7, || s.ops.deriv(ax, &f, &mut out))))).collect();
-                let h = per(s.install(|| time(7, || s.ops.helmholtz(&f, 1.0, 0.01, &mut out, &mut tmp))));
+                    (0..3).map(|ax| per(s.install(|| time(15, || s.ops.deriv(ax, &f, &mut out))))).collect();
+                let h = per(s.install(|| time(15, || s.ops.helmholtz(&f, 1.0, 0.01, &mut out, &mut tmp))));
                 let fdm = FluidSolverFdm::new(&s);
                 let fd = per(s.install(|| time(7, || fdm.solve(&s, &f))));
                 let u: Vec3 = s.state.u.clone();
-                let cv = per(s.install(|| time(3, || drop(s.convective(&u)))));
+                let cv = per(s.install(|| time(5, || drop(s.convective(&u)))));
                 for _ in 0..3 {
                     s.advance(1e-3, None).unwrap();
                 }
                 let st = per(time(5, || {
                     s.advance(1e-3, None).unwrap();
                 }));
-                // roofline: the least traffic of the operator, read f + write out = 16 B/point,
-                // at the triad bandwidth (the implementation moves more: unfused passes)
-                let roof_d = 16.0 / bw;
-                let roof_h = 16.0 / bw;
+                let costs = op_costs(&s);
+                let b: Vec<f64> = costs.iter().map(|c| r.bound(c.bytes, c.flops)).collect();
+                let cell = |t: f64, b: f64| format!("{t:.1} ({:.0} %)", 100.0 * b / t);
                 println!(
-                    "| {order} | {}×{}×{} | {n} | {threads} | {:.1} | {:.1} | {:.1} | {h:.1} | {fd:.1} | {cv:.1} | {st:.0} | {:.0} % | {:.0} % |",
+                    "| {order} | {}×{}×{} | {n} | {threads} | {:.1} | {} | {} | {} | {} | {} | {} | {st:.0} |",
                     el[0],
                     el[1],
                     el[2],
-                    d[0],
-                    d[1],
-                    d[2],
-                    100.0 * roof_d / d[2],
-                    100.0 * roof_h / h
+                    load(),
+                    cell(d[0], b[0]),
+                    cell(d[1], b[0]),
+                    cell(d[2], b[0]),
+                    cell(h, b[1]),
+                    cell(fd, b[2]),
+                    cell(cv, b[3]),
                 );
+                if threads == 1 {
+                    bounds.push((order, el, costs, b, roof[1]));
+                }
             }
+        }
+    }
+    println!("\n### Rooflines (ns per point: max(bytes / triad, flops / FMA peak))\n");
+    println!("| N | elements | operator | bytes/pt | flops/pt | roofline 1 thread | roofline 2 threads |");
+    println!("|---|---|---|---|---|---|---|");
+    for (order, el, costs, b1, r2) in bounds {
+        for (c, b1) in costs.iter().zip(b1) {
+            println!(
+                "| {order} | {}×{}×{} | {} | {:.0} | {:.0} | {b1:.2} | {:.2} |",
+                el[0],
+                el[1],
+                el[2],
+                c.name,
+                c.bytes,
+                c.flops,
+                r2.bound(c.bytes, c.flops)
+            );
         }
     }
 }
@@ -148,7 +251,7 @@ impl FluidSolverFdm {
 /// The Nek5000 anchor: 8 × 6 × 8 elements (our x × z × y), N = 7, BDF3/EXT3, dt = 0.01,
 /// 3/2 dealiasing, constant bulk velocity, Re_b = 2800.
 fn anchor() {
-    println!("\n## Nek5000 anchor case (384 elements, N = 7, BDF3, dealiased, dt = 0.01)\n");
+    println!("\n## Nek5000 anchor case (384 elements, N = 7, BDF3, dealiased, dt = 0.01), load {:.2}\n", load());
     println!(
         "| threads | s/step mean / median / best of 20 | µs per point per step (median, 196 608 points) | Nek5000 µs | ratio Nek/ours |"
     );
@@ -249,10 +352,14 @@ fn trade() {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let want = |s: &str| args.is_empty() && (s == "ops" || s == "anchor") || args.iter().any(|a| a == s);
-    let (bw1, bw2) = (triad(1), triad(2));
-    println!("STREAM-like triad: {bw1:.1} GB/s (1 thread), {bw2:.1} GB/s (2 threads)");
+    let load0 = load();
+    let roof = [Roof { bw: triad(1), peak: fma_peak(1) }, Roof { bw: triad(2), peak: fma_peak(2) }];
+    println!(
+        "load {load0:.2}; STREAM-like triad: {:.1} GB/s (1 thread), {:.1} GB/s (2 threads); FMA peak: {:.1} GFLOP/s (1 thread), {:.1} GFLOP/s (2 threads)",
+        roof[0].bw, roof[1].bw, roof[0].peak, roof[1].peak
+    );
     if want("ops") {
-        ops_table(bw1, bw2);
+        ops_table(roof);
     }
     if want("anchor") {
         anchor();

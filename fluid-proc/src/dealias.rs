@@ -83,6 +83,17 @@ impl Dealias {
         Self { m, j, jt, jd, jdt, wf }
     }
 
+    /// Flops per element of [`Dealias::convective`] (n = N + 1 nodes, m fine points per
+    /// direction), per component: u and ∇u interpolated with shared partial passes (J or
+    /// JD: 2 along x, 3 along y, 4 along z: 4mn³ + 6m²n² + 8m³n), the gradient scaling and
+    /// the weighted product at the fine points (9m³), the projection back (2nm³ + 2n²m² +
+    /// 2n³m): 3 (6mn³ + 8m²n² + 10m³n + 9m³).
+    pub fn flops_per_element(&self) -> f64 {
+        let m = self.m as f64;
+        let n = (self.j.len() / self.m) as f64;
+        3.0 * (6.0 * m * n.powi(3) + 8.0 * m * m * n * n + 10.0 * m.powi(3) * n + 9.0 * m.powi(3))
+    }
+
     /// N(u) = −(u·∇)u, over-integrated.
     pub fn convective(&self, ops: &Ops, u: &Vec3) -> Vec3 {
         let mesh = &ops.mesh;

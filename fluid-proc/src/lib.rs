@@ -32,6 +32,7 @@ pub mod pnpn2;
 pub mod prescribed;
 pub mod reference;
 pub mod role;
+mod simd;
 pub mod solver;
 pub mod verify;
 

@@ -2,173 +2,370 @@
 //!
 //! The mesh is a tensor product of 1-D element partitions, so every operator is a sum of
 //! 1-D element operators applied along one axis, times the diagonal GLL mass of the other
-//! two axes. Each 1-D pass applies an (N+1)×(N+1) matrix per element and sums the results
+//! two axes. A 1-D operator applies an (N+1)×(N+1) matrix per element and sums the results
 //! at shared (and periodic) nodes: that sum *is* the direct stiffness summation.
 //!
 //! Derivatives of C0 fields are discontinuous at element faces; [`Ops::deriv`] returns the
 //! mass-weighted average of the element values there (Nek5000's `dssum` of `B ∂u`
 //! followed by `B⁻¹`), so `W · deriv(p)` is exactly the weak gradient `∫ v ∂p`.
 //!
-//! Work is split over planes or plane chunks with rayon; every output value is computed by
+//! Every operator is one fused pass ([`Ops::fused`]): the output is written once, z plane by
+//! z plane, its 1-D terms and mass factors combined in registers (cost per operator in its
+//! doc comment; the roofline in BENCHMARKS.md). The kernels run on the machine's vector
+//! unit through [`crate::simd`]. Planes are rayon tasks; every output value is computed by
 //! one task in a fixed order, so results do not depend on the thread count.
 
-use crate::mesh::BoxMesh;
+use crate::gll::{Gll, ORDER_MAX};
+use crate::mesh::{Axis, BoxMesh};
+use crate::simd::{self, Arith, Kernel};
 use rayon::prelude::*;
 
-/// Raw pointer shared by tasks that write disjoint index sets.
-#[derive(Clone, Copy)]
-struct SyncPtr(*mut f64);
-unsafe impl Send for SyncPtr {}
-unsafe impl Sync for SyncPtr {}
-impl SyncPtr {
-    fn get(self) -> *mut f64 {
-        self.0
-    }
+/// Lanes of the kernels' register blocks: one AVX-512 vector of f64.
+const LANES: usize = 8;
+
+/// Which 1-D element matrix (row-major, (N+1)²).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// diag(ρ) D̂: the weighted derivative, Σ_e ∫ ℓ_a ∂f.
+    WeightedDeriv,
+    /// D̂ᵀ diag(ρ): its transpose, Σ_e ∫ ℓ_a' f.
+    WeightedDerivT,
+    /// D̂ᵀ diag(ρ) D̂: the reference stiffness (times 2/h per element).
+    Stiffness,
 }
 
-/// The element matrices of the 1-D operators (row-major, (N+1)²).
+fn element_matrix(g: &Gll, kind: Kind) -> Vec<f64> {
+    let np = g.np();
+    let (w, d) = (&g.weights, &g.d);
+    (0..np * np)
+        .map(|q| {
+            let (a, b) = (q / np, q % np);
+            match kind {
+                Kind::WeightedDeriv => w[a] * d[a * np + b],
+                Kind::WeightedDerivT => d[b * np + a] * w[b],
+                Kind::Stiffness => (0..np).map(|c| d[c * np + a] * w[c] * d[c * np + b]).sum(),
+            }
+        })
+        .collect()
+}
+
+/// An assembled 1-D operator along one axis:
+/// `(A f)_g = post_g Σ_{(e, a): g(e, a) = g} s_e Σ_b M_ab f_{g(e, b)}`, in the two forms
+/// the kernels use: element columns for the contiguous x rows, assembled rows (CSR) for the
+/// strided y and z lines.
 #[derive(Debug, Clone)]
-struct ElementMatrices {
-    /// diag(ρ) D̂: the weighted derivative, Σ_e ∫ ℓ_a ∂f.
-    wd: Vec<f64>,
-    /// D̂ᵀ diag(ρ): its transpose, Σ_e ∫ ℓ_a' f.
-    wdt: Vec<f64>,
-    /// D̂ᵀ diag(ρ) D̂: the reference stiffness (times 2/h per element).
-    k: Vec<f64>,
-    /// The three matrices transposed (for the x pass, vectorised over the output node).
-    wd_t: Vec<f64>,
-    wdt_t: Vec<f64>,
-    k_t: Vec<f64>,
+struct AxisOp {
+    np: usize,
+    /// `np` rounded up to a multiple of [`LANES`].
+    lanes: usize,
+    /// Column b of M at `b * lanes`, zero-padded to `lanes` rows.
+    cols: Vec<f64>,
+    /// Per element: s_e.
+    scale: Vec<f64>,
+    /// Per unique node: post_g.
+    post: Vec<f64>,
+    /// The assembled rows, s_e and post_g folded in, shared-node entries merged (columns
+    /// increasing): row g is `idx[ptr[g]..ptr[g + 1]]`, `val[..]`.
+    ptr: Vec<usize>,
+    idx: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl AxisOp {
+    fn new(axis: &Axis, m: &[f64], scale: Vec<f64>, post: Vec<f64>) -> Self {
+        let np = axis.order + 1;
+        let lanes = np.div_ceil(LANES) * LANES;
+        let mut cols = vec![0.0; np * lanes];
+        for b in 0..np {
+            for a in 0..np {
+                cols[b * lanes + a] = m[a * np + b];
+            }
+        }
+        let mut rows: Vec<Vec<(usize, f64)>> = vec![vec![]; axis.n()];
+        for e in 0..axis.n_el {
+            for a in 0..np {
+                for b in 0..np {
+                    rows[axis.global(e, a)].push((axis.global(e, b), scale[e] * m[a * np + b]));
+                }
+            }
+        }
+        let (mut ptr, mut idx, mut val) = (vec![0], vec![], vec![]);
+        for (g, mut r) in rows.into_iter().enumerate() {
+            // stable: equal columns are summed in element order
+            r.sort_by_key(|&(c, _)| c);
+            let mut merged: Vec<(usize, f64)> = vec![];
+            for (c, v) in r {
+                match merged.last_mut() {
+                    Some((lc, lv)) if *lc == c => *lv += v,
+                    _ => merged.push((c, v)),
+                }
+            }
+            idx.extend(merged.iter().map(|&(c, _)| c));
+            val.extend(merged.iter().map(|&(_, v)| post[g] * v));
+            ptr.push(idx.len());
+        }
+        Self { np, lanes, cols, scale, post, ptr, idx, val }
+    }
+
+    fn row(&self, g: usize) -> (&[usize], &[f64]) {
+        let r = self.ptr[g]..self.ptr[g + 1];
+        (&self.idx[r.clone()], &self.val[r])
+    }
+
+    /// The assembled diagonal A_gg.
+    fn diagonal(&self) -> Vec<f64> {
+        (0..self.post.len())
+            .map(|g| {
+                let (idx, val) = self.row(g);
+                idx.iter().zip(val).find(|&(&c, _)| c == g).map_or(0.0, |(_, v)| *v)
+            })
+            .collect()
+    }
 }
 
 /// Operators on scalar fields stored on the unique nodes of a [`BoxMesh`].
 #[derive(Debug, Clone)]
 pub struct Ops {
     pub mesh: BoxMesh,
-    mats: ElementMatrices,
-    /// Per axis, per element: 2 / h_e.
-    inv_half_h: [Vec<f64>; 3],
-    ones: [Vec<f64>; 3],
-    /// Per axis: 1 / assembled weight.
-    inv_weights: [Vec<f64>; 3],
+    /// Per axis: W⁻¹ diag(ρ)D̂ assembled, the derivative at the nodes.
+    deriv: [AxisOp; 3],
+    /// Per axis: D̂ᵀ diag(ρ) assembled.
+    weighted_deriv_t: [AxisOp; 3],
+    /// Per axis: (2/h_e) D̂ᵀ diag(ρ) D̂ assembled, the 1-D stiffness.
+    stiffness: [AxisOp; 3],
+    /// 1.0 for every x node (the mass factor of a row without x mass).
+    ones: Vec<f64>,
+    /// The mass factors of a z plane: 1, W_x, W_y, W_x W_y (index: x + 2 y).
+    mass_planes: [Vec<f64>; 4],
 }
 
-/// Which 1-D element matrix a pass applies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Op1d {
-    WeightedDeriv,
-    WeightedDerivT,
-    Stiffness,
+/// One term of a fused operator: `scale · Π_{d ∈ mass} W_d · A f` (`op` = None: A = I).
+#[derive(Clone, Copy)]
+struct Term<'a> {
+    f: &'a [f64],
+    op: Option<(usize, &'a AxisOp)>,
+    scale: f64,
+    mass: [bool; 3],
+}
+
+const NO_MASS: [bool; 3] = [false; 3];
+
+/// The mass of the two axes other than `d`.
+fn mass_without(d: usize) -> [bool; 3] {
+    std::array::from_fn(|e| e != d)
+}
+
+/// Most entries of an assembled 1-D row: two elements of N + 1 nodes sharing one.
+const ROW_MAX: usize = 2 * ORDER_MAX + 1;
+
+/// One z plane of a fused operator (see [`Ops::fused`]).
+struct Plane<'a, 'b> {
+    ops: &'a Ops,
+    terms: &'b [Term<'a>],
+    k: usize,
+    out: &'b mut [f64],
+}
+
+/// Rows of an x term computed together (independent FMA chains sharing the matrix loads).
+const X_ROWS: usize = 4;
+
+impl Kernel for Plane<'_, '_> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run<A: Arith>(self) {
+        let Plane { ops, terms, k, out } = self;
+        let [nx, ny, _] = ops.mesh.dims();
+        let (nxy, w) = (nx * ny, &ops.mesh.axes);
+        let lanes = terms.iter().filter_map(|t| t.op).map(|(_, o)| o.lanes).max().unwrap_or(0);
+        let (sin, sout) = (nx + 1, nx + 1 + lanes);
+        let (mut xin, mut xout) = (vec![0.0; X_ROWS * sin], vec![0.0; X_ROWS * sout]);
+        let mut srcs: [(f64, &[f64]); ROW_MAX] = [(0.0, &[]); ROW_MAX];
+        out.fill(0.0);
+        for t in terms {
+            let ck = t.scale * if t.mass[2] { w[2].weights[k] } else { 1.0 };
+            let plane = |kk: usize| &t.f[nxy * kk..nxy * (kk + 1)];
+            let row_c = |j: usize| ck * if t.mass[1] { w[1].weights[j] } else { 1.0 };
+            let wx = if t.mass[0] { &w[0].weights[..] } else { &ops.ones[..] };
+            match t.op {
+                None => accumulate::<A>(out, ck, ops.mass_xy(t.mass), &[(1.0, plane(k))]),
+                Some((2, op)) => {
+                    let (idx, val) = op.row(k);
+                    for (s, (&g, &v)) in srcs.iter_mut().zip(idx.iter().zip(val)) {
+                        *s = (v, plane(g));
+                    }
+                    accumulate::<A>(out, ck, ops.mass_xy(t.mass), &srcs[..idx.len()]);
+                }
+                Some((1, op)) => {
+                    let f = plane(k);
+                    for (j, row) in out.chunks_exact_mut(nx).enumerate() {
+                        let (idx, val) = op.row(j);
+                        for (s, (&g, &v)) in srcs.iter_mut().zip(idx.iter().zip(val)) {
+                            *s = (v, &f[nx * g..nx * (g + 1)]);
+                        }
+                        accumulate::<A>(row, row_c(j), wx, &srcs[..idx.len()]);
+                    }
+                }
+                Some((_, op)) => {
+                    let f = plane(k);
+                    let mut j = 0;
+                    while j + X_ROWS <= ny {
+                        x_rows::<A, X_ROWS>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
+                        for r in 0..X_ROWS {
+                            let row = &mut out[nx * (j + r)..nx * (j + r + 1)];
+                            accumulate::<A>(row, row_c(j + r), wx, &[(1.0, &xout[r * sout..r * sout + nx])]);
+                        }
+                        j += X_ROWS;
+                    }
+                    for j in j..ny {
+                        x_rows::<A, 1>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
+                        accumulate::<A>(&mut out[nx * j..nx * (j + 1)], row_c(j), wx, &[(1.0, &xout[..nx])]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `out_i += c w_i Σ_s v_s src_s[i]`: 2 flops per source and point, one load per source
+/// and vector, in register blocks of up to 4 vectors (independent FMA chains).
+#[inline(always)]
+fn accumulate<A: Arith>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64])]) {
+    let n = out.len();
+    let mut i = 0;
+    while i + 4 * LANES <= n {
+        block::<A, { 4 * LANES }>(out, c, w, srcs, i);
+        i += 4 * LANES;
+    }
+    match n - i {
+        r if r >= 3 * LANES => block::<A, { 3 * LANES }>(out, c, w, srcs, i),
+        r if r >= 2 * LANES => block::<A, { 2 * LANES }>(out, c, w, srcs, i),
+        r if r >= LANES => block::<A, LANES>(out, c, w, srcs, i),
+        _ => {}
+    }
+    i = n - (n - i) % LANES;
+    if i + 4 <= n {
+        block::<A, 4>(out, c, w, srcs, i);
+        i += 4;
+    }
+    while i < n {
+        block::<A, 1>(out, c, w, srcs, i);
+        i += 1;
+    }
+}
+
+#[inline(always)]
+fn block<A: Arith, const L: usize>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64])], i: usize) {
+    let mut acc = [0.0; L];
+    for &(v, s) in srcs {
+        let s: &[f64; L] = s[i..i + L].try_into().expect("L values");
+        for l in 0..L {
+            acc[l] = A::madd(v, s[l], acc[l]);
+        }
+    }
+    let w: &[f64; L] = w[i..i + L].try_into().expect("L values");
+    let r: &mut [f64; L] = (&mut out[i..i + L]).try_into().expect("L values");
+    for l in 0..L {
+        r[l] = A::madd(c * w[l], acc[l], r[l]);
+    }
+}
+
+/// `R` consecutive x rows of `op` (the contiguous axis; row r starts at `f[r nx]`): per
+/// element the (N+1)-vector `s_e M f_e`, vectorised over the output node (column b of M
+/// times the broadcast f_b, the R rows as independent chains), written with the shared
+/// node summed, then times post: 2(N+1)²/N flops per point. `xin`, `xout` are scratch of
+/// R rows of nx + 1 and nx + 1 + lanes; row r of the result is `xout[r (nx + 1 + lanes)..][..nx]`.
+#[inline(always)]
+fn x_rows<A: Arith, const R: usize>(op: &AxisOp, axis: &Axis, f: &[f64], xin: &mut [f64], xout: &mut [f64]) {
+    let n = axis.n();
+    let (np, lanes) = (op.np, op.lanes);
+    let (sin, sout) = (n + 1, n + 1 + lanes);
+    for r in 0..R {
+        let (src, dst) = (&f[r * n..(r + 1) * n], &mut xin[r * sin..(r + 1) * sin]);
+        dst[..n].copy_from_slice(src);
+        // the last periodic element ends at node 0
+        dst[n] = src[0];
+        xout[r * sout] = 0.0;
+    }
+    for e in 0..axis.n_el {
+        let base = e * axis.order;
+        let s = op.scale[e];
+        for c in (0..lanes).step_by(LANES) {
+            let mut acc = [[0.0; LANES]; R];
+            for b in 0..np {
+                let col: &[f64; LANES] = op.cols[b * lanes + c..b * lanes + c + LANES].try_into().expect("lanes");
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let v = xin[r * sin + base + b];
+                    for l in 0..LANES {
+                        a[l] = A::madd(col[l], v, a[l]);
+                    }
+                }
+            }
+            // lanes past N write zeros the next element overwrites; node 0 of the element
+            // keeps the previous element's end value
+            for (r, a) in acc.iter().enumerate() {
+                let o = r * sout + base + c;
+                let dst: &mut [f64; LANES] = (&mut xout[o..o + LANES]).try_into().expect("lanes");
+                let prev = if c == 0 { dst[0] } else { 0.0 };
+                for l in 0..LANES {
+                    dst[l] = s * a[l];
+                }
+                dst[0] += prev;
+            }
+        }
+    }
+    for r in 0..R {
+        let row = &mut xout[r * sout..r * sout + n + 1];
+        if axis.periodic {
+            row[0] += row[n];
+        }
+        row[..n].iter_mut().zip(&op.post).for_each(|(o, p)| *o *= p);
+    }
 }
 
 impl Ops {
     pub fn new(mesh: BoxMesh) -> Self {
-        let g = &mesh.gll;
-        let np = g.np();
-        let mut wd = vec![0.0; np * np];
-        let mut wdt = vec![0.0; np * np];
-        let mut k = vec![0.0; np * np];
-        for a in 0..np {
-            for b in 0..np {
-                wd[a * np + b] = g.weights[a] * g.d[a * np + b];
-                wdt[a * np + b] = g.d[b * np + a] * g.weights[b];
-                k[a * np + b] = (0..np).map(|c| g.d[c * np + a] * g.weights[c] * g.d[c * np + b]).sum();
-            }
-        }
-        let tr = |m: &[f64]| (0..np * np).map(|q| m[(q % np) * np + q / np]).collect::<Vec<f64>>();
-        let (wd_t, wdt_t, k_t) = (tr(&wd), tr(&wdt), tr(&k));
-        let inv_half_h = std::array::from_fn(|d| (0..mesh.axes[d].n_el).map(|e| 2.0 / mesh.axes[d].h(e)).collect());
-        let ones = std::array::from_fn(|d| vec![1.0; mesh.axes[d].n_el]);
-        let inv_weights = std::array::from_fn(|d| mesh.axes[d].weights.iter().map(|w| 1.0 / w).collect());
-        Self { inv_weights, mesh, mats: ElementMatrices { wd, wdt, k, wd_t, wdt_t, k_t }, inv_half_h, ones }
+        let op = |d: usize, kind: Kind| {
+            let axis = &mesh.axes[d];
+            let m = element_matrix(&mesh.gll, kind);
+            let scale = (0..axis.n_el).map(|e| if kind == Kind::Stiffness { 2.0 / axis.h(e) } else { 1.0 }).collect();
+            let post = axis.weights.iter().map(|w| if kind == Kind::WeightedDeriv { 1.0 / w } else { 1.0 }).collect();
+            AxisOp::new(axis, &m, scale, post)
+        };
+        let deriv = std::array::from_fn(|d| op(d, Kind::WeightedDeriv));
+        let weighted_deriv_t = std::array::from_fn(|d| op(d, Kind::WeightedDerivT));
+        let stiffness = std::array::from_fn(|d| op(d, Kind::Stiffness));
+        let ones = vec![1.0; mesh.axes[0].n()];
+        let [nx, ny, _] = mesh.dims();
+        let (wx, wy) = (&mesh.axes[0].weights, &mesh.axes[1].weights);
+        let mass_planes = std::array::from_fn(|m| {
+            (0..nx * ny)
+                .map(|p| if m & 1 == 1 { wx[p % nx] } else { 1.0 } * if m & 2 == 2 { wy[p / nx] } else { 1.0 })
+                .collect()
+        });
+        Self { mesh, deriv, weighted_deriv_t, stiffness, ones, mass_planes }
+    }
+
+    /// The x–y mass factors of a term, per point of a z plane.
+    fn mass_xy(&self, mass: [bool; 3]) -> &[f64] {
+        &self.mass_planes[mass[0] as usize + 2 * mass[1] as usize]
     }
 
     pub fn n(&self) -> usize {
         self.mesh.n_nodes()
     }
 
-    /// `out = Σ_e s_e M (f restricted to e)` along axis `ax`, summed at shared nodes.
-    pub fn apply(&self, op: Op1d, ax: usize, f: &[f64], out: &mut [f64]) {
-        let (m, mt, scale) = match op {
-            Op1d::WeightedDeriv => (&self.mats.wd, &self.mats.wd_t, &self.ones[ax]),
-            Op1d::WeightedDerivT => (&self.mats.wdt, &self.mats.wdt_t, &self.ones[ax]),
-            Op1d::Stiffness => (&self.mats.k, &self.mats.k_t, &self.inv_half_h[ax]),
-        };
-        let [nx, ny, nz] = self.mesh.dims();
-        let axis = &self.mesh.axes[ax];
-        let np = self.mesh.gll.np();
-        debug_assert_eq!(f.len(), nx * ny * nz);
-        match ax {
-            0 => out.par_chunks_mut(nx).zip(f.par_chunks(nx)).with_min_len(64).for_each(|(o, fr)| {
-                o.fill(0.0);
-                let mut loc = [0.0; crate::gll::ORDER_MAX + 1];
-                for e in 0..axis.n_el {
-                    let s = scale[e];
-                    let base = e * axis.order;
-                    // the last periodic element wraps its end node to node 0
-                    let wrap = base + axis.order == nx;
-                    loc[..np - 1].copy_from_slice(&fr[base..base + np - 1]);
-                    loc[np - 1] = if wrap { fr[0] } else { fr[base + np - 1] };
-                    let mut res = [0.0; crate::gll::ORDER_MAX + 1];
-                    for (b, &v) in loc[..np].iter().enumerate() {
-                        let col = &mt[b * np..(b + 1) * np];
-                        res[..np].iter_mut().zip(col).for_each(|(r, c)| *r += c * v);
-                    }
-                    o[base..base + np - 1].iter_mut().zip(&res[..np - 1]).for_each(|(o, r)| *o += s * r);
-                    let g = if wrap { 0 } else { base + np - 1 };
-                    o[g] += s * res[np - 1];
-                }
-            }),
-            _ => {
-                // inner: contiguous length of one "line point"; lines along ax at stride inner.
-                let (inner, n_axis, outer) = if ax == 1 { (nx, ny, nz) } else { (nx * ny, nz, 1) };
-                let chunk =
-                    if ax == 1 { inner } else { inner.div_ceil(4 * rayon::current_num_threads()).max(64).min(inner) };
-                let n_chunks = inner.div_ceil(chunk);
-                let ptr = SyncPtr(out.as_mut_ptr());
-                (0..outer * n_chunks).into_par_iter().for_each(|item| {
-                    let (o, c) = (item / n_chunks, item % n_chunks);
-                    let (p0, p1) = (c * chunk, ((c + 1) * chunk).min(inner));
-                    let off = o * inner * n_axis;
-                    let out_base = ptr.get();
-                    // SAFETY: task (o, c) writes only indices off + g·inner + p, p ∈ [p0, p1):
-                    // disjoint between tasks, all within `out`.
-                    let line = |g: usize| unsafe {
-                        std::slice::from_raw_parts_mut(out_base.add(off + g * inner + p0), p1 - p0)
-                    };
-                    for g in 0..n_axis {
-                        line(g).fill(0.0);
-                    }
-                    for e in 0..axis.n_el {
-                        let s = scale[e];
-                        for a in 0..np {
-                            let dst = line(axis.global(e, a));
-                            for b in 0..np {
-                                let c = s * m[a * np + b];
-                                let src =
-                                    &f[off + axis.global(e, b) * inner + p0..off + axis.global(e, b) * inner + p1];
-                                for (d, x) in dst.iter_mut().zip(src) {
-                                    *d += c * x;
-                                }
-                            }
-                        }
-                    }
-                });
-            }
-        }
-    }
-
-    /// Multiply `f` node-wise by `g(node index along ax)`.
-    fn scale_along(&self, ax: usize, f: &mut [f64], g: impl Fn(usize) -> f64 + Sync) {
+    /// `out = Σ_terms` in one pass over the output, z plane by z plane (one rayon task per
+    /// plane): an x term runs [`x_rows`] on the rows, a y term combines the rows of the
+    /// plane, a z term the whole plane from ≤ 2N + 1 planes (held in L2 while the task
+    /// walks its planes), each in register blocks; the mass factors are applied on the way.
+    /// Every output is written once; its value does not depend on the thread count.
+    fn fused(&self, terms: &[Term<'_>], out: &mut [f64]) {
         let [nx, ny, _] = self.mesh.dims();
-        f.par_chunks_mut(nx).enumerate().with_min_len(64).for_each(|(row, r)| {
-            let (j, k) = (row % ny, row / ny);
-            match ax {
-                0 => r.iter_mut().enumerate().for_each(|(i, v)| *v *= g(i)),
-                1 => r.iter_mut().for_each(|v| *v *= g(j)),
-                _ => r.iter_mut().for_each(|v| *v *= g(k)),
-            }
-        });
+        debug_assert!(terms.iter().all(|t| t.f.len() == out.len()) && out.len() == self.n());
+        out.par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, plane)| simd::run(Plane { ops: self, terms, k, out: plane }));
     }
 
     /// Multiply by the 3-D mass, leaving out axis `skip` (or none).
@@ -187,11 +384,10 @@ impl Ops {
         });
     }
 
-    /// ∂f/∂x_ax at the nodes (mass-weighted average at element faces).
+    /// ∂f/∂x_ax at the nodes (mass-weighted average at element faces): one fused pass,
+    /// 2(N+1)²/N flops and 16 bytes (read f, write out) per point.
     pub fn deriv(&self, ax: usize, f: &[f64], out: &mut [f64]) {
-        self.apply(Op1d::WeightedDeriv, ax, f, out);
-        let w = &self.inv_weights[ax];
-        self.scale_along(ax, out, |g| w[g]);
+        self.fused(&[Term { f, op: Some((ax, &self.deriv[ax])), scale: 1.0, mass: NO_MASS }], out);
     }
 
     /// Gradient of a scalar.
@@ -201,67 +397,53 @@ impl Ops {
         }
     }
 
-    /// ∇·u (tmp: one scratch field).
-    pub fn div(&self, u: &[Vec<f64>; 3], out: &mut [f64], tmp: &mut [f64]) {
-        self.deriv(0, &u[0], out);
-        for d in 1..3 {
-            self.deriv(d, &u[d], tmp);
-            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += t);
-        }
+    /// ∇·u, one fused pass (`_tmp`: unused scratch of the callers' interface).
+    pub fn div(&self, u: &[Vec<f64>; 3], out: &mut [f64], _tmp: &mut [f64]) {
+        let terms: [Term<'_>; 3] =
+            std::array::from_fn(|d| Term { f: &u[d], op: Some((d, &self.deriv[d])), scale: 1.0, mass: NO_MASS });
+        self.fused(&terms, out);
     }
 
-    /// ω = ∇×u (tmp: one scratch field).
-    pub fn curl(&self, u: &[Vec<f64>; 3], out: &mut [Vec<f64>; 3], tmp: &mut [f64]) {
+    /// ω = ∇×u, one fused pass per component (`_tmp`: unused scratch).
+    pub fn curl(&self, u: &[Vec<f64>; 3], out: &mut [Vec<f64>; 3], _tmp: &mut [f64]) {
         // ω_c = ∂_a u_b − ∂_b u_a for (c, a, b) cyclic.
         for (c, a, b) in [(0, 1, 2), (1, 2, 0), (2, 0, 1)] {
-            self.deriv(a, &u[b], &mut out[c]);
-            self.deriv(b, &u[a], tmp);
-            out[c].par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o -= t);
+            let terms = [
+                Term { f: &u[b], op: Some((a, &self.deriv[a])), scale: 1.0, mass: NO_MASS },
+                Term { f: &u[a], op: Some((b, &self.deriv[b])), scale: -1.0, mass: NO_MASS },
+            ];
+            self.fused(&terms, &mut out[c]);
         }
     }
 
     /// Assembled Helmholtz operator `h1 K f + h0 W f` (K the stiffness of −∇², W the mass),
-    /// without boundary conditions (tmp: one scratch field).
-    pub fn helmholtz(&self, f: &[f64], h0: f64, h1: f64, out: &mut [f64], tmp: &mut [f64]) {
-        out.fill(0.0);
-        for d in 0..3 {
-            self.apply(Op1d::Stiffness, d, f, tmp);
-            self.mul_mass(tmp, Some(d));
-            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += h1 * t);
-        }
+    /// without boundary conditions: `h1 Σ_d (⊗_{e≠d} W_e) K_d f + h0 W f` in one fused pass,
+    /// 6(N+1)²/N + 12 flops and 16 bytes (read f, write out) per point (`_tmp`: unused
+    /// scratch of the callers' interface).
+    pub fn helmholtz(&self, f: &[f64], h0: f64, h1: f64, out: &mut [f64], _tmp: &mut [f64]) {
+        let mut terms: Vec<Term<'_>> =
+            (0..3).map(|d| Term { f, op: Some((d, &self.stiffness[d])), scale: h1, mass: mass_without(d) }).collect();
         if h0 != 0.0 {
-            tmp.copy_from_slice(f);
-            self.mul_mass(tmp, None);
-            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += h0 * t);
+            terms.push(Term { f, op: None, scale: h0, mass: [true; 3] });
         }
+        self.fused(&terms, out);
     }
 
-    /// Weak divergence `(∇q, v)` for every test function q: Σ_d (∂q/∂x_d, v_d) (tmp: one
-    /// scratch field).
-    pub fn weak_div(&self, v: &[Vec<f64>; 3], out: &mut [f64], tmp: &mut [f64]) {
-        out.fill(0.0);
-        for d in 0..3 {
-            self.apply(Op1d::WeightedDerivT, d, &v[d], tmp);
-            self.mul_mass(tmp, Some(d));
-            out.par_iter_mut().zip(tmp.par_iter()).for_each(|(o, t)| *o += t);
-        }
+    /// Weak divergence `(∇q, v)` for every test function q: Σ_d (∂q/∂x_d, v_d), one fused
+    /// pass (`_tmp`: unused scratch).
+    pub fn weak_div(&self, v: &[Vec<f64>; 3], out: &mut [f64], _tmp: &mut [f64]) {
+        let terms: [Term<'_>; 3] = std::array::from_fn(|d| Term {
+            f: &v[d],
+            op: Some((d, &self.weighted_deriv_t[d])),
+            scale: 1.0,
+            mass: mass_without(d),
+        });
+        self.fused(&terms, out);
     }
 
     /// Diagonal of the assembled stiffness K (for Jacobi preconditioning).
     pub fn stiffness_diagonal(&self) -> Vec<f64> {
-        let np = self.mesh.gll.np();
-        let diag1: Vec<Vec<f64>> = (0..3)
-            .map(|d| {
-                let ax = &self.mesh.axes[d];
-                let mut v = vec![0.0; ax.n()];
-                for e in 0..ax.n_el {
-                    for a in 0..np {
-                        v[ax.global(e, a)] += self.inv_half_h[d][e] * self.mats.k[a * np + a];
-                    }
-                }
-                v
-            })
-            .collect();
+        let diag1: Vec<Vec<f64>> = self.stiffness.iter().map(AxisOp::diagonal).collect();
         let [nx, ny, _] = self.mesh.dims();
         let w = &self.mesh.axes;
         (0..self.n())
@@ -280,6 +462,90 @@ mod tests {
     use super::*;
     use crate::mesh::geometric_bounds;
     use std::f64::consts::PI;
+
+    /// The unfused reference (the operators' previous code path): `out = Σ_e s_e M f_e`
+    /// along axis `ax`, element by element, summed at shared nodes.
+    fn reference_apply(o: &Ops, kind: Kind, ax: usize, f: &[f64], out: &mut [f64]) {
+        let dims = o.mesh.dims();
+        let axis = &o.mesh.axes[ax];
+        let np = o.mesh.gll.np();
+        let m = element_matrix(&o.mesh.gll, kind);
+        let stride = [1, dims[0], dims[0] * dims[1]][ax];
+        out.fill(0.0);
+        for p in (0..f.len()).filter(|p| (p / stride) % dims[ax] == 0) {
+            for e in 0..axis.n_el {
+                let s = if kind == Kind::Stiffness { 2.0 / axis.h(e) } else { 1.0 };
+                for a in 0..np {
+                    for b in 0..np {
+                        out[p + axis.global(e, a) * stride] += s * m[a * np + b] * f[p + axis.global(e, b) * stride];
+                    }
+                }
+            }
+        }
+    }
+
+    /// A reproducible field of uniform values in [−1, 1).
+    fn random_field(n: usize, seed: u64) -> Vec<f64> {
+        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+
+    /// The fused operators equal the composition of the reference axis operators, mass
+    /// products and sums on random fields, to 1e-13 of the largest value (round-off of the
+    /// reordered sums), for N = 2, 5, 7, 9, 12 on meshes with one (periodic wrap) to four
+    /// elements per axis and stretched z.
+    #[test]
+    fn fused_operators_match_the_reference_composition() {
+        for (n, ex, ey, ez) in [(2, 3, 2, 2), (5, 4, 3, 3), (7, 1, 2, 3), (9, 2, 1, 2), (12, 2, 2, 1)] {
+            let o = Ops::new(BoxMesh::new(n, 2.0 * PI, 2.0, ex, ey, geometric_bounds(0.0, 1.5, ez, 1.3)));
+            let len = o.n();
+            let f = random_field(len, n as u64);
+            let v = [random_field(len, 11), random_field(len, 12), random_field(len, 13)];
+            let close = |new: &[f64], reference: &[f64], what: &str| {
+                let scale = reference.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+                let err = new.iter().zip(reference).fold(0.0, |m: f64, (a, b)| m.max((a - b).abs()));
+                assert!(err <= 1e-13 * scale, "N = {n}, {what}: {err:e} of {scale:e}");
+            };
+            let (mut out, mut tmp) = (vec![0.0; len], vec![0.0; len]);
+            let (h0, h1) = (3.7, 0.013);
+            let mut reference = vec![0.0; len];
+            for d in 0..3 {
+                reference_apply(&o, Kind::Stiffness, d, &f, &mut tmp);
+                o.mul_mass(&mut tmp, Some(d));
+                reference.iter_mut().zip(&tmp).for_each(|(r, t)| *r += h1 * t);
+            }
+            tmp.copy_from_slice(&f);
+            o.mul_mass(&mut tmp, None);
+            reference.iter_mut().zip(&tmp).for_each(|(r, t)| *r += h0 * t);
+            o.helmholtz(&f, h0, h1, &mut out, &mut tmp);
+            close(&out, &reference, "Helmholtz");
+            for d in 0..3 {
+                reference_apply(&o, Kind::WeightedDeriv, d, &f, &mut reference);
+                let [nx, ny, _] = o.mesh.dims();
+                let w = &o.mesh.axes[d].weights;
+                for (p, r) in reference.iter_mut().enumerate() {
+                    *r /= w[[p % nx, (p / nx) % ny, p / (nx * ny)][d]];
+                }
+                o.deriv(d, &f, &mut out);
+                close(&out, &reference, "derivative");
+            }
+            reference.fill(0.0);
+            for d in 0..3 {
+                reference_apply(&o, Kind::WeightedDerivT, d, &v[d], &mut tmp);
+                o.mul_mass(&mut tmp, Some(d));
+                reference.iter_mut().zip(&tmp).for_each(|(r, t)| *r += t);
+            }
+            o.weak_div(&v, &mut out, &mut tmp);
+            close(&out, &reference, "weak divergence");
+        }
+    }
 
     fn ops(n: usize) -> Ops {
         Ops::new(BoxMesh::new(n, 2.0 * PI, 2.0, 3, 2, geometric_bounds(0.0, 1.5, 3, 1.3)))
@@ -323,7 +589,7 @@ mod tests {
         let qkf: f64 = q.iter().zip(&kf).map(|(a, b)| a * b).sum();
         let mut gf = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         for (d, g) in gf.iter_mut().enumerate() {
-            o.apply(Op1d::WeightedDeriv, d, &f, g);
+            reference_apply(&o, Kind::WeightedDeriv, d, &f, g);
         }
         let mut gq = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         o.grad(&q, &mut gq);
