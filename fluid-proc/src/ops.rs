@@ -207,7 +207,10 @@ impl Kernel for Plane<'_, '_> {
                     }
                 }
                 Some((_, op)) => {
-                    let f = plane(k);
+                    // x terms carry no x mass (their 1-D operator is along x): the row
+                    // weight is the operator's post factor
+                    debug_assert!(!t.mass[0]);
+                    let (f, wx) = (plane(k), &op.post[..]);
                     let mut j = 0;
                     while j + X_ROWS <= ny {
                         x_rows::<A, X_ROWS>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
@@ -228,7 +231,7 @@ impl Kernel for Plane<'_, '_> {
 }
 
 /// `out_i += c w_i Σ_s v_s src_s[i]`: 2 flops per source and point, one load per source
-/// and vector, in register blocks of up to 4 vectors (independent FMA chains).
+/// and vector, in register blocks of 4 vectors (independent FMA chains), then 2, 1, ½, ⅛.
 #[inline(always)]
 fn accumulate<A: Arith>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64])]) {
     let n = out.len();
@@ -237,13 +240,14 @@ fn accumulate<A: Arith>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64]
         block::<A, { 4 * LANES }>(out, c, w, srcs, i);
         i += 4 * LANES;
     }
-    match n - i {
-        r if r >= 3 * LANES => block::<A, { 3 * LANES }>(out, c, w, srcs, i),
-        r if r >= 2 * LANES => block::<A, { 2 * LANES }>(out, c, w, srcs, i),
-        r if r >= LANES => block::<A, LANES>(out, c, w, srcs, i),
-        _ => {}
+    if i + 2 * LANES <= n {
+        block::<A, { 2 * LANES }>(out, c, w, srcs, i);
+        i += 2 * LANES;
     }
-    i = n - (n - i) % LANES;
+    if i + LANES <= n {
+        block::<A, LANES>(out, c, w, srcs, i);
+        i += LANES;
+    }
     if i + 4 <= n {
         block::<A, 4>(out, c, w, srcs, i);
         i += 4;
@@ -273,8 +277,9 @@ fn block<A: Arith, const L: usize>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(
 /// `R` consecutive x rows of `op` (the contiguous axis; row r starts at `f[r nx]`): per
 /// element the (N+1)-vector `s_e M f_e`, vectorised over the output node (column b of M
 /// times the broadcast f_b, the R rows as independent chains), written with the shared
-/// node summed, then times post: 2(N+1)²/N flops per point. `xin`, `xout` are scratch of
-/// R rows of nx + 1 and nx + 1 + lanes; row r of the result is `xout[r (nx + 1 + lanes)..][..nx]`.
+/// node summed (post is left to the caller): 2(N+1)²/N flops per point. `xin`, `xout` are
+/// scratch of R rows of nx + 1 and nx + 1 + lanes; row r of the result is
+/// `xout[r (nx + 1 + lanes)..][..nx]`.
 #[inline(always)]
 fn x_rows<A: Arith, const R: usize>(op: &AxisOp, axis: &Axis, f: &[f64], xin: &mut [f64], xout: &mut [f64]) {
     let n = axis.n();
@@ -315,11 +320,9 @@ fn x_rows<A: Arith, const R: usize>(op: &AxisOp, axis: &Axis, f: &[f64], xin: &m
         }
     }
     for r in 0..R {
-        let row = &mut xout[r * sout..r * sout + n + 1];
         if axis.periodic {
-            row[0] += row[n];
+            xout[r * sout] += xout[r * sout + n];
         }
-        row[..n].iter_mut().zip(&op.post).for_each(|(o, p)| *o *= p);
     }
 }
 
@@ -472,7 +475,7 @@ mod tests {
         let m = element_matrix(&o.mesh.gll, kind);
         let stride = [1, dims[0], dims[0] * dims[1]][ax];
         out.fill(0.0);
-        for p in (0..f.len()).filter(|p| (p / stride) % dims[ax] == 0) {
+        for p in (0..f.len()).filter(|p| (p / stride).is_multiple_of(dims[ax])) {
             for e in 0..axis.n_el {
                 let s = if kind == Kind::Stiffness { 2.0 / axis.h(e) } else { 1.0 };
                 for a in 0..np {
