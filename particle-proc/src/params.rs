@@ -131,11 +131,16 @@ pub struct TimeParams {
     pub substeps: u32,
     /// Required t_c/Δt_p (PHYSICS.md: ≥ 10).
     pub min_steps_per_contact: f64,
+    /// Largest dashpot step η_n Δt_p/m_eff. The dashpot enters the position update
+    /// explicitly, and those of a particle's contacts add up in a packing: sedimented beds
+    /// blow up above ≈ 0.65 (e_n ≤ 0.03 at t_c/Δt_p = 10), so 0.5 by default; a binary
+    /// impact is stable up to 2.
+    pub max_dashpot: f64,
 }
 
 impl Default for TimeParams {
     fn default() -> Self {
-        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0 }
+        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0, max_dashpot: 0.5 }
     }
 }
 
@@ -347,6 +352,7 @@ pub struct Config {
     pub dt: f64,
     pub substeps: u32,
     pub min_steps_per_contact: f64,
+    pub max_dashpot: f64,
     pub domain: Domain,
     pub seed: u64,
     pub n_particles: usize,
@@ -364,7 +370,7 @@ pub struct Derived {
     pub shields_over_critical: f64,
     /// Exact linear-spring contact time of the smallest particle pair, √(m_eff(π²+ln²e_n)/k_c).
     pub t_c: f64,
-    /// Largest admitted DEM step t_c / min_steps_per_contact.
+    /// Largest admitted DEM step, min(t_c / min_steps_per_contact, max_dashpot m_eff/η_n).
     pub dt_limit: f64,
     pub dt: f64,
     pub n_particles: usize,
@@ -391,6 +397,44 @@ impl Derived {
 /// Particle volume π d³/6.
 pub fn volume(d: f64) -> f64 {
     PI / 6.0 * d * d * d
+}
+
+/// The largest admitted DEM step: t_c/min_steps (PHYSICS.md note on t_c) and the dashpot
+/// step η_n Δt/m_eff ≤ max_dashpot, both for the smallest particle pair (m_eff = m/2, e_n)
+/// and the smallest particle on a wall (m_eff = m, e_n of the wall).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepLimit {
+    pub t_c: f64,
+    pub contact: f64,
+    pub dashpot: f64,
+}
+
+impl StepLimit {
+    pub fn new(m_min: f64, k: f64, e: [f64; 2], min_steps: f64, max_dashpot: f64) -> Self {
+        let sides = [(0.5 * m_min, e[0]), (m_min, e[1])];
+        let t_c = sides.iter().map(|&(m, e)| contact_time(m, k, e)).fold(f64::INFINITY, f64::min);
+        // η/m_eff = 2ζ√(k/m_eff) (eq. 32)
+        let rate = |&(m, e): &(f64, f64)| 2.0 * crate::contact::damping_ratio(e) * (k / m).sqrt();
+        // no dashpot (e_n = 1, where ζ = −0): no bound
+        let bound = |s: &(f64, f64)| if rate(s) > 0.0 { max_dashpot / rate(s) } else { f64::INFINITY };
+        let dashpot = sides.iter().map(bound).fold(f64::INFINITY, f64::min);
+        Self { t_c, contact: t_c / min_steps, dashpot }
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.contact.min(self.dashpot)
+    }
+
+    fn describe(&self, min_steps: f64, max_dashpot: f64) -> String {
+        let dash = if self.dashpot.is_finite() { format!("{:.6e}", self.dashpot) } else { "∞".into() };
+        format!(
+            "<= {:.6e}: t_c/{min_steps} = {:.6e} (t_c = {:.6e}) and {max_dashpot}·m_eff/η_n = {dash} \
+             (time.max_dashpot: the dashpots of a packing's contacts add up)",
+            self.dt(),
+            self.contact,
+            self.t_c
+        )
+    }
 }
 
 /// Exact contact duration of the linear spring–dashpot (PHYSICS.md note on t_c).
@@ -515,23 +559,19 @@ impl ParticleParams {
 
         let t = &self.time;
         let min_steps = check::positive("time.min_steps_per_contact", t.min_steps_per_contact)?;
+        let max_dashpot = check::positive("time.max_dashpot", t.max_dashpot)?;
         let d_min = d_p * (1.0 - polydispersity);
         let m_min = beta * volume(d_min);
-        let t_c = contact_time(0.5 * m_min, k_c, e_n).min(contact_time(m_min, k_c, e_n_wall));
-        let dt_limit = t_c / min_steps;
+        let lim = StepLimit::new(m_min, k_c, [e_n, e_n_wall], min_steps, max_dashpot);
         let dt = match t.dt {
             Some(dt) => {
                 let dt = check::positive("time.dt", dt)?;
-                if dt > dt_limit {
-                    return Err(ParamError::new(
-                        "time.dt",
-                        dt,
-                        format!("<= t_c/{min_steps} = {dt_limit:.6e} (t_c = {t_c:.6e})"),
-                    ));
+                if dt > lim.dt() {
+                    return Err(ParamError::new("time.dt", dt, lim.describe(min_steps, max_dashpot)));
                 }
                 dt
             }
-            None => dt_limit,
+            None => lim.dt(),
         };
         let threads = if self.threads == 0 { 1 } else { self.threads };
         check::int_in("threads", threads as i64, 1, 1024)?;
@@ -556,6 +596,7 @@ impl ParticleParams {
             dt,
             substeps: t.substeps,
             min_steps_per_contact: min_steps,
+            max_dashpot,
             domain: Domain { lx, ly, z0: 0.0, z1: lz },
             seed: b.seed,
             n_particles,
@@ -572,14 +613,15 @@ impl Config {
         let th = theta_cr(ga);
         let d_min = self.d_p * (1.0 - self.polydispersity);
         let m_min = self.beta * volume(d_min);
-        let t_c = contact_time(0.5 * m_min, self.k_c, self.e_n).min(contact_time(m_min, self.k_c, self.e_n_wall));
+        let lim =
+            StepLimit::new(m_min, self.k_c, [self.e_n, self.e_n_wall], self.min_steps_per_contact, self.max_dashpot);
         let c_m = if self.model.added_mass { 0.5 } else { 0.0 };
         Derived {
             ga,
             theta_cr: th,
             shields_over_critical: self.shields / th,
-            t_c,
-            dt_limit: t_c / self.min_steps_per_contact,
+            t_c: lim.t_c,
+            dt_limit: lim.dt(),
             dt: self.dt,
             n_particles: self.n_particles,
             tau_p: (self.beta + c_m) * self.d_p * self.d_p * self.re_tau / 18.0,
@@ -623,6 +665,18 @@ mod tests {
         let e = p.validate().unwrap_err();
         assert_eq!(e.key, "time.dt");
         assert!(e.allowed.contains("t_c/10"), "{e}");
+        // e_n → 0: the dashpot bounds the step below t_c/10, and says so
+        let mut p = ParticleParams::default();
+        p.collision.e_n = 0.01;
+        let cfg = p.validate().unwrap();
+        let m = cfg.beta * volume(cfg.d_p);
+        let eta = 2.0 * crate::contact::damping_ratio(0.01) * (cfg.k_c * 0.5 * m).sqrt();
+        assert!((cfg.dt * eta / (0.5 * m) - 0.5).abs() < 1e-12 && cfg.dt < cfg.derived().t_c / 10.0);
+        p.time.dt = Some(1.1 * cfg.dt);
+        let e = p.validate().unwrap_err();
+        assert!(e.key == "time.dt" && e.allowed.contains("time.max_dashpot"), "{e}");
+        p.time.max_dashpot = 0.0;
+        assert_eq!(p.validate().unwrap_err().key, "time.max_dashpot");
         let mut p = ParticleParams::default();
         p.model.preset = "EL9".into();
         let e = p.validate().unwrap_err();

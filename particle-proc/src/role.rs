@@ -149,7 +149,10 @@ impl ParticleRole {
             return Err(serr(
                 "dt",
                 h,
-                format!("DEM step dt/{n} outside (0, t_c/{} = {limit:.6e}]", cfg.min_steps_per_contact),
+                format!(
+                    "DEM step dt/{n} outside (0, {limit:.6e}] (t_c/{}, time.max_dashpot)",
+                    cfg.min_steps_per_contact
+                ),
             ));
         }
         Ok((n, h))

@@ -27,6 +27,7 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
     let dt = tc / steps;
     p.time.dt = Some(dt);
     p.time.min_steps_per_contact = 1.0;
+    p.time.max_dashpot = 2.0; // one contact at a time
     let cfg = p.validate().expect("valid impact parameters");
     let v0 = 1.0;
     let mut parts = Particles::default();
@@ -134,6 +135,7 @@ pub fn oblique_impact(tan_in: f64, e: f64, mu: f64, steps: f64) -> (f64, f64, f6
     let dt = tc / steps;
     p.time.dt = Some(dt);
     p.time.min_steps_per_contact = 1.0;
+    p.time.max_dashpot = 2.0; // one contact at a time
     let cfg = p.validate().expect("valid oblique parameters");
     let vn = 1.0;
     let vt = tan_in * vn;

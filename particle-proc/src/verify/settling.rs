@@ -53,8 +53,9 @@ fn settling_params(ga: f64, law: &str, added_mass: bool) -> ParticleParams {
     let (re_tau, d) = (p.physics.re_tau, p.physics.d_p);
     p.physics.shields = (re_tau * d / ga).powi(2); // Ga = Re_τ d/√Θ
     p.bed.n_particles = Some(0);
-    // no contacts occur: the Δt limit of the collision model does not apply
+    // no contacts occur: the Δt limits of the collision model do not apply
     p.time.min_steps_per_contact = 1e-6;
+    p.time.max_dashpot = 1e6;
     p
 }
 

@@ -1,0 +1,38 @@
+//! Stability at the extremes of the contact model: beds sedimented in fluid at rest (every
+//! contact of a dense packing active) at the largest admitted step, for e_n → 0 (where the
+//! dashpot bound `time.max_dashpot` sets the step, below t_c/10), e_n = 1, and an elastic
+//! wall. The bed must form without a run-time error (overlap above collision.max_overlap,
+//! non-finite values, particles leaving the domain) with a random packing fraction. Before
+//! the dashpot bound, e_n ≤ 0.03 at t_c/Δt = 10 stopped with overlaps above 20 % of d_p.
+
+use particle_proc::bedgen::generate;
+use particle_proc::params::{ParticleParams, volume};
+
+/// Packing fraction of the bed's interior (2 d_p above the wall to 2 d_p below its top) and
+/// the bed height in d_p.
+fn bed(e_n: f64, e_wall: Option<f64>) -> (f64, f64) {
+    let mut p = ParticleParams::default();
+    let d = p.physics.d_p;
+    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
+    p.collision.e_n = e_n;
+    p.collision.e_n_wall = e_wall;
+    let cfg = p.validate().expect("extreme parameters are valid");
+    assert_eq!(cfg.dt, cfg.derived().dt_limit, "the default step is the largest admitted");
+    let (parts, _) = generate(&cfg).unwrap_or_else(|e| panic!("e_n = {e_n}: {e}"));
+    let zs: Vec<f64> = parts.x.iter().map(|x| x[2]).collect();
+    let top = zs.iter().cloned().fold(0.0, f64::max);
+    let (z0, z1) = (2.0 * d, top - 2.0 * d);
+    let vol: f64 = zs.iter().zip(&parts.d).filter(|(z, _)| **z > z0 && **z < z1).map(|(_, d)| volume(*d)).sum();
+    (vol / (cfg.domain.lx * cfg.domain.ly * (z1 - z0)), top / d)
+}
+
+#[test]
+fn beds_form_stably_at_the_restitution_extremes() {
+    for (e, wall) in [(1e-4, None), (0.01, None), (1.0, None), (0.3, Some(1.0))] {
+        let (phi, height) = bed(e, wall);
+        eprintln!("e_n = {e}, wall {wall:?}: interior packing {phi:.3}, height {height:.1} d_p");
+        // random packings: 0.55–0.64 (the range) with a margin for this small bed
+        assert!((0.5..0.66).contains(&phi), "e_n = {e}: packing {phi}");
+        assert!(height < 12.0, "e_n = {e}: bed height {height} d_p");
+    }
+}
