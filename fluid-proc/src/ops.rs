@@ -15,7 +15,7 @@
 //! unit through [`crate::simd`]. Planes are rayon tasks; every output value is computed by
 //! one task in a fixed order, so results do not depend on the thread count.
 
-use crate::gll::{Gll, ORDER_MAX};
+use crate::gll::Gll;
 use crate::mesh::{Axis, BoxMesh};
 use crate::simd::{self, Arith, Kernel};
 use rayon::prelude::*;
@@ -133,10 +133,8 @@ pub struct Ops {
     weighted_deriv_t: [AxisOp; 3],
     /// Per axis: (2/h_e) D̂ᵀ diag(ρ) D̂ assembled, the 1-D stiffness.
     stiffness: [AxisOp; 3],
-    /// 1.0 for every x node (the mass factor of a row without x mass).
+    /// 1.0 for every x node (the weight of a row without x mass).
     ones: Vec<f64>,
-    /// The mass factors of a z plane: 1, W_x, W_y, W_x W_y (index: x + 2 y).
-    mass_planes: [Vec<f64>; 4],
 }
 
 /// One term of a fused operator: `scale · Π_{d ∈ mass} W_d · A f` (`op` = None: A = I).
@@ -154,9 +152,6 @@ const NO_MASS: [bool; 3] = [false; 3];
 fn mass_without(d: usize) -> [bool; 3] {
     std::array::from_fn(|e| e != d)
 }
-
-/// Most entries of an assembled 1-D row: two elements of N + 1 nodes sharing one.
-const ROW_MAX: usize = 2 * ORDER_MAX + 1;
 
 /// One z plane of a fused operator (see [`Ops::fused`]).
 struct Plane<'a, 'b> {
@@ -176,101 +171,130 @@ impl Kernel for Plane<'_, '_> {
     fn run<A: Arith>(self) {
         let Plane { ops, terms, k, out } = self;
         let [nx, ny, _] = ops.mesh.dims();
-        let (nxy, w) = (nx * ny, &ops.mesh.axes);
+        let w = &ops.mesh.axes;
+        let row_c = |t: &Term<'_>, j: usize| {
+            t.scale * if t.mass[1] { w[1].weights[j] } else { 1.0 } * if t.mass[2] { w[2].weights[k] } else { 1.0 }
+        };
+        let is_x = |t: &&Term<'_>| matches!(t.op, Some((0, _)));
+        out.fill(0.0);
+        // the y, z and identity terms with the same x weight: one pass per row, all their
+        // source rows (of this plane for y, of ≤ 2N + 1 planes for z) in one sum
+        let mut srcs: Vec<(f64, &[f64])> = Vec::new();
+        for x_mass in [false, true] {
+            let group: Vec<&Term<'_>> = terms.iter().filter(|t| !is_x(t) && t.mass[0] == x_mass).collect();
+            if group.is_empty() {
+                continue;
+            }
+            let wx = if x_mass { &w[0].weights[..] } else { &ops.ones[..] };
+            for (j, row) in out.chunks_exact_mut(nx).enumerate() {
+                srcs.clear();
+                for t in &group {
+                    let (c, f) = (row_c(t, j), t.f);
+                    let line = |jj: usize, kk: usize| &f[nx * (jj + ny * kk)..nx * (jj + 1 + ny * kk)];
+                    match t.op {
+                        None => srcs.push((c, line(j, k))),
+                        Some((1, op)) => {
+                            let (idx, val) = op.row(j);
+                            srcs.extend(idx.iter().zip(val).map(|(&g, &v)| (c * v, line(g, k))));
+                        }
+                        Some((_, op)) => {
+                            let (idx, val) = op.row(k);
+                            srcs.extend(idx.iter().zip(val).map(|(&g, &v)| (c * v, line(j, g))));
+                        }
+                    }
+                }
+                accumulate::<A>(row, 1.0, wx, &srcs);
+            }
+        }
+        // x terms, X_ROWS rows at a time; they carry no x mass (their 1-D operator is along
+        // x): the row weight is the operator's post factor
         let lanes = terms.iter().filter_map(|t| t.op).map(|(_, o)| o.lanes).max().unwrap_or(0);
         let (sin, sout) = (nx + 1, nx + 1 + lanes);
         let (mut xin, mut xout) = (vec![0.0; X_ROWS * sin], vec![0.0; X_ROWS * sout]);
-        let mut srcs: [(f64, &[f64]); ROW_MAX] = [(0.0, &[]); ROW_MAX];
-        out.fill(0.0);
-        for t in terms {
-            let ck = t.scale * if t.mass[2] { w[2].weights[k] } else { 1.0 };
-            let plane = |kk: usize| &t.f[nxy * kk..nxy * (kk + 1)];
-            let row_c = |j: usize| ck * if t.mass[1] { w[1].weights[j] } else { 1.0 };
-            let wx = if t.mass[0] { &w[0].weights[..] } else { &ops.ones[..] };
-            match t.op {
-                None => accumulate::<A>(out, ck, ops.mass_xy(t.mass), &[(1.0, plane(k))]),
-                Some((2, op)) => {
-                    let (idx, val) = op.row(k);
-                    for (s, (&g, &v)) in srcs.iter_mut().zip(idx.iter().zip(val)) {
-                        *s = (v, plane(g));
-                    }
-                    accumulate::<A>(out, ck, ops.mass_xy(t.mass), &srcs[..idx.len()]);
+        for t in terms.iter().filter(is_x) {
+            let Some((_, op)) = t.op else { continue };
+            debug_assert!(!t.mass[0]);
+            let f = &t.f[nx * ny * k..nx * ny * (k + 1)];
+            let mut j = 0;
+            while j < ny {
+                let rows = if j + X_ROWS <= ny {
+                    x_rows::<A, X_ROWS>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
+                    X_ROWS
+                } else if j + X_ROWS / 2 <= ny {
+                    x_rows::<A, { X_ROWS / 2 }>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
+                    X_ROWS / 2
+                } else {
+                    x_rows::<A, 1>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
+                    1
+                };
+                for r in 0..rows {
+                    let row = &mut out[nx * (j + r)..nx * (j + r + 1)];
+                    accumulate::<A>(row, row_c(t, j + r), &op.post, &[(1.0, &xout[r * sout..r * sout + nx])]);
                 }
-                Some((1, op)) => {
-                    let f = plane(k);
-                    for (j, row) in out.chunks_exact_mut(nx).enumerate() {
-                        let (idx, val) = op.row(j);
-                        for (s, (&g, &v)) in srcs.iter_mut().zip(idx.iter().zip(val)) {
-                            *s = (v, &f[nx * g..nx * (g + 1)]);
-                        }
-                        accumulate::<A>(row, row_c(j), wx, &srcs[..idx.len()]);
-                    }
-                }
-                Some((_, op)) => {
-                    // x terms carry no x mass (their 1-D operator is along x): the row
-                    // weight is the operator's post factor
-                    debug_assert!(!t.mass[0]);
-                    let (f, wx) = (plane(k), &op.post[..]);
-                    let mut j = 0;
-                    while j + X_ROWS <= ny {
-                        x_rows::<A, X_ROWS>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
-                        for r in 0..X_ROWS {
-                            let row = &mut out[nx * (j + r)..nx * (j + r + 1)];
-                            accumulate::<A>(row, row_c(j + r), wx, &[(1.0, &xout[r * sout..r * sout + nx])]);
-                        }
-                        j += X_ROWS;
-                    }
-                    for j in j..ny {
-                        x_rows::<A, 1>(op, &w[0], &f[nx * j..], &mut xin, &mut xout);
-                        accumulate::<A>(&mut out[nx * j..nx * (j + 1)], row_c(j), wx, &[(1.0, &xout[..nx])]);
-                    }
-                }
+                j += rows;
             }
         }
     }
 }
 
 /// `out_i += c w_i Σ_s v_s src_s[i]`: 2 flops per source and point, one load per source
-/// and vector, in register blocks of 4 vectors (independent FMA chains), then 2, 1, ½, ⅛.
+/// and vector. Register blocks of 4 vectors (2 if the row is shorter, 1 for a short tail),
+/// the last one shifted back to end at the row's end (its lanes before `i` are left out),
+/// with two interleaved partial sums over the sources: 8 independent FMA chains.
 #[inline(always)]
 fn accumulate<A: Arith>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64])]) {
     let n = out.len();
     let mut i = 0;
-    while i + 4 * LANES <= n {
-        block::<A, { 4 * LANES }>(out, c, w, srcs, i);
-        i += 4 * LANES;
-    }
-    if i + 2 * LANES <= n {
-        block::<A, { 2 * LANES }>(out, c, w, srcs, i);
-        i += 2 * LANES;
-    }
-    if i + LANES <= n {
-        block::<A, LANES>(out, c, w, srcs, i);
-        i += LANES;
-    }
-    if i + 4 <= n {
-        block::<A, 4>(out, c, w, srcs, i);
-        i += 4;
-    }
     while i < n {
-        block::<A, 1>(out, c, w, srcs, i);
-        i += 1;
+        let r = n - i;
+        i += if r >= 4 * LANES || (r > 2 * LANES && n >= 4 * LANES) {
+            block::<A, { 4 * LANES }>(out, c, w, srcs, i.min(n - 4 * LANES), i);
+            r.min(4 * LANES)
+        } else if r > LANES && n >= 2 * LANES {
+            block::<A, { 2 * LANES }>(out, c, w, srcs, i.min(n - 2 * LANES), i);
+            r.min(2 * LANES)
+        } else if n >= LANES {
+            block::<A, LANES>(out, c, w, srcs, i.min(n - LANES), i);
+            r.min(LANES)
+        } else {
+            block::<A, 1>(out, c, w, srcs, i, i);
+            1
+        };
     }
 }
 
+/// Lanes `start..start + L` of [`accumulate`], written from `from` on.
 #[inline(always)]
-fn block<A: Arith, const L: usize>(out: &mut [f64], c: f64, w: &[f64], srcs: &[(f64, &[f64])], i: usize) {
-    let mut acc = [0.0; L];
-    for &(v, s) in srcs {
-        let s: &[f64; L] = s[i..i + L].try_into().expect("L values");
+fn block<A: Arith, const L: usize>(
+    out: &mut [f64],
+    c: f64,
+    w: &[f64],
+    srcs: &[(f64, &[f64])],
+    start: usize,
+    from: usize,
+) {
+    let (mut a0, mut a1) = ([0.0; L], [0.0; L]);
+    let lanes = |s: &[f64]| -> [f64; L] { s[start..start + L].try_into().expect("L values") };
+    let mut pairs = srcs.chunks_exact(2);
+    for p in &mut pairs {
+        let ((v0, s0), (v1, s1)) = (p[0], p[1]);
+        let (s0, s1) = (lanes(s0), lanes(s1));
         for l in 0..L {
-            acc[l] = A::madd(v, s[l], acc[l]);
+            a0[l] = A::madd(v0, s0[l], a0[l]);
+            a1[l] = A::madd(v1, s1[l], a1[l]);
         }
     }
-    let w: &[f64; L] = w[i..i + L].try_into().expect("L values");
-    let r: &mut [f64; L] = (&mut out[i..i + L]).try_into().expect("L values");
+    if let [(v, s)] = pairs.remainder() {
+        let s = lanes(s);
+        for l in 0..L {
+            a0[l] = A::madd(*v, s[l], a0[l]);
+        }
+    }
+    let w = lanes(w);
+    let r: &mut [f64; L] = (&mut out[start..start + L]).try_into().expect("L values");
     for l in 0..L {
-        r[l] = A::madd(c * w[l], acc[l], r[l]);
+        let new = A::madd(c * w[l], a0[l] + a1[l], r[l]);
+        r[l] = if start + l >= from { new } else { r[l] };
     }
 }
 
@@ -339,19 +363,7 @@ impl Ops {
         let weighted_deriv_t = std::array::from_fn(|d| op(d, Kind::WeightedDerivT));
         let stiffness = std::array::from_fn(|d| op(d, Kind::Stiffness));
         let ones = vec![1.0; mesh.axes[0].n()];
-        let [nx, ny, _] = mesh.dims();
-        let (wx, wy) = (&mesh.axes[0].weights, &mesh.axes[1].weights);
-        let mass_planes = std::array::from_fn(|m| {
-            (0..nx * ny)
-                .map(|p| if m & 1 == 1 { wx[p % nx] } else { 1.0 } * if m & 2 == 2 { wy[p / nx] } else { 1.0 })
-                .collect()
-        });
-        Self { mesh, deriv, weighted_deriv_t, stiffness, ones, mass_planes }
-    }
-
-    /// The x–y mass factors of a term, per point of a z plane.
-    fn mass_xy(&self, mass: [bool; 3]) -> &[f64] {
-        &self.mass_planes[mass[0] as usize + 2 * mass[1] as usize]
+        Self { mesh, deriv, weighted_deriv_t, stiffness, ones }
     }
 
     pub fn n(&self) -> usize {
@@ -359,10 +371,11 @@ impl Ops {
     }
 
     /// `out = Σ_terms` in one pass over the output, z plane by z plane (one rayon task per
-    /// plane): an x term runs [`x_rows`] on the rows, a y term combines the rows of the
-    /// plane, a z term the whole plane from ≤ 2N + 1 planes (held in L2 while the task
-    /// walks its planes), each in register blocks; the mass factors are applied on the way.
-    /// Every output is written once; its value does not depend on the thread count.
+    /// plane, its planes held in L1/L2): per row, one register-blocked sum over the source
+    /// rows of all y, z and identity terms (rows of the plane for y, of ≤ 2N + 1 planes for
+    /// z, which stay in L2 while the task walks its planes), coefficients and mass factors
+    /// folded in; then the x terms by [`x_rows`]. Every output plane is written to memory
+    /// once; its values do not depend on the thread count.
     fn fused(&self, terms: &[Term<'_>], out: &mut [f64]) {
         let [nx, ny, _] = self.mesh.dims();
         debug_assert!(terms.iter().all(|t| t.f.len() == out.len()) && out.len() == self.n());
