@@ -193,13 +193,19 @@ impl Kernel for Plane<'_, '_> {
                     let line = |jj: usize, kk: usize| &f[nx * (jj + ny * kk)..nx * (jj + 1 + ny * kk)];
                     match t.op {
                         None => srcs.push((c, line(j, k))),
+                        // plain loops: an iterator adaptor here is not inlined into the
+                        // target-feature kernel
                         Some((1, op)) => {
                             let (idx, val) = op.row(j);
-                            srcs.extend(idx.iter().zip(val).map(|(&g, &v)| (c * v, line(g, k))));
+                            for (&g, &v) in idx.iter().zip(val) {
+                                srcs.push((c * v, line(g, k)));
+                            }
                         }
                         Some((_, op)) => {
                             let (idx, val) = op.row(k);
-                            srcs.extend(idx.iter().zip(val).map(|(&g, &v)| (c * v, line(j, g))));
+                            for (&g, &v) in idx.iter().zip(val) {
+                                srcs.push((c * v, line(j, g)));
+                            }
                         }
                     }
                 }
