@@ -16,8 +16,8 @@ use fluid_proc::solver::Vec3;
 use std::f64::consts::PI;
 use std::time::Instant;
 
-/// Median of `reps` timings of `f`, seconds.
-fn time(reps: usize, mut f: impl FnMut()) -> f64 {
+/// `reps` timings of `f`, seconds, sorted.
+fn timings(reps: usize, mut f: impl FnMut()) -> Vec<f64> {
     let mut v: Vec<f64> = (0..reps)
         .map(|_| {
             let t = Instant::now();
@@ -26,7 +26,18 @@ fn time(reps: usize, mut f: impl FnMut()) -> f64 {
         })
         .collect();
     v.sort_by(f64::total_cmp);
-    v[reps / 2]
+    v
+}
+
+/// Median of `reps` timings of `f`, seconds.
+fn time(reps: usize, f: impl FnMut()) -> f64 {
+    timings(reps, f)[reps / 2]
+}
+
+/// Best of `reps` timings of `f`, seconds: the operators' cost with the core to
+/// themselves on a shared machine (other processes only ever add time).
+fn best(reps: usize, f: impl FnMut()) -> f64 {
+    timings(reps, f)[0]
 }
 
 /// The 1-minute load average (`uptime`), to print with every number.
@@ -162,7 +173,9 @@ fn peak_rss_gib() -> f64 {
 
 /// Per-operator and whole-step cost, ns per unique point, with the fraction of the roofline.
 fn ops_table(roof: [Roof; 2]) {
-    println!("\n## Operators and step (ns per unique grid point; in brackets the fraction of the roofline)\n");
+    println!(
+        "\n## Operators and step (ns per unique grid point: operators best of 25 (FDM 11, convect 7), step median of 5; in brackets the fraction of the roofline)\n"
+    );
     println!(
         "| N | elements | points | threads | load | deriv x | deriv y | deriv z | Helmholtz apply | FDM solve | convect (3/2) | step |"
     );
@@ -179,12 +192,12 @@ fn ops_table(roof: [Roof; 2]) {
                 let (mut out, mut tmp) = (vec![0.0; n], vec![0.0; n]);
                 let per = |t: f64| t / n as f64 * 1e9;
                 let d: Vec<f64> =
-                    (0..3).map(|ax| per(s.install(|| time(15, || s.ops.deriv(ax, &f, &mut out))))).collect();
-                let h = per(s.install(|| time(15, || s.ops.helmholtz(&f, 1.0, 0.01, &mut out, &mut tmp))));
+                    (0..3).map(|ax| per(s.install(|| best(25, || s.ops.deriv(ax, &f, &mut out))))).collect();
+                let h = per(s.install(|| best(25, || s.ops.helmholtz(&f, 1.0, 0.01, &mut out, &mut tmp))));
                 let fdm = FluidSolverFdm::new(&s);
-                let fd = per(s.install(|| time(7, || fdm.solve(&s, &f))));
+                let fd = per(s.install(|| best(11, || fdm.solve(&s, &f))));
                 let u: Vec3 = s.state.u.clone();
-                let cv = per(s.install(|| time(5, || drop(s.convective(&u)))));
+                let cv = per(s.install(|| best(7, || drop(s.convective(&u)))));
                 for _ in 0..3 {
                     s.advance(1e-3, None).unwrap();
                 }
