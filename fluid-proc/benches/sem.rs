@@ -69,17 +69,19 @@ fn triad(threads: usize) -> f64 {
     24.0 * n as f64 / t / 1e9
 }
 
-/// 16 independent chains of 8-wide FMAs per thread (AVX-512, 4-cycle latency, two FMA
-/// ports: 8 chains in flight saturate both), GFLOP/s over `threads` threads.
+/// 10 independent chains of 8-wide FMAs per thread (AVX-512, 4-cycle latency, two FMA
+/// ports: 8 chains in flight saturate both; on this guest 8–12 chains measured ≈ 100
+/// GFLOP/s per core and 16 or more measured less), GFLOP/s over `threads` threads.
 fn fma_peak(threads: usize) -> f64 {
     use rayon::prelude::*;
+    const CHAINS: usize = 10;
     #[target_feature(enable = "avx512f")]
     fn chains(iters: usize) -> f64 {
         use std::arch::x86_64::*;
         // opaque values: a constant fixed point would let LLVM drop the loop
         let bb = std::hint::black_box;
         let (a, b) = (_mm512_set1_pd(bb(0.999_999_9)), _mm512_set1_pd(bb(1e-7)));
-        let mut acc = [_mm512_set1_pd(bb(0.5)); 16];
+        let mut acc = [_mm512_set1_pd(bb(0.5)); CHAINS];
         for _ in 0..iters {
             for x in acc.iter_mut() {
                 *x = _mm512_fmadd_pd(*x, a, b);
@@ -98,7 +100,7 @@ fn fma_peak(threads: usize) -> f64 {
             std::hint::black_box(s);
         })
     });
-    (threads * iters * 16 * 8 * 2) as f64 / t / 1e9
+    (threads * iters * CHAINS * 8 * 2) as f64 / t / 1e9
 }
 
 /// The machine at one thread count: triad bandwidth (GB/s) and FMA peak (GFLOP/s).
