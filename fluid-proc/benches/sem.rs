@@ -11,7 +11,7 @@
 
 use fluid_proc::FluidSolver;
 use fluid_proc::cases::{self, Flow2d};
-use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, WallBc};
+use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, Splitting, WallBc};
 use fluid_proc::solver::Vec3;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -347,7 +347,7 @@ fn trade() {
     println!("|---|---|---|---|---|---|");
     for (n, dt) in [(6, 0.01), (8, 0.01), (10, 0.01), (12, 0.01), (12, 0.02), (12, 0.005)] {
         let t = Instant::now();
-        let e = cases::flow2d_error(Flow2d::TaylorGreen, n, 2, 3, dt, 1.0, false).unwrap();
+        let e = cases::flow2d_error(Flow2d::TaylorGreen, n, 2, 3, dt, 1.0, false, Splitting::PnPn).unwrap();
         println!(
             "| Taylor–Green (velocity, t = 1) | {n} | 2×2×1 | {dt} | {e:.2e} | {:.2} |",
             t.elapsed().as_secs_f64()

@@ -96,23 +96,10 @@ impl Flow2d {
     }
 }
 
-/// Max velocity error at `t_end` of a 2-D flow on E × E × 1 elements of order N with BDFk
-/// and step dt.
-pub fn flow2d_error(
-    flow: Flow2d,
-    order: usize,
-    el: usize,
-    bdf: usize,
-    dt: f64,
-    t_end: f64,
-    dealias: bool,
-) -> Result<f64, FluidError> {
-    flow2d_error_split(flow, order, el, bdf, dt, t_end, dealias, Splitting::PnPn)
-}
-
-/// [`flow2d_error`] with the given splitting.
+/// Max velocity error at `t_end` of a 2-D flow on E × E × 1 elements of order N with BDFk,
+/// step dt and the given splitting.
 #[allow(clippy::too_many_arguments)]
-pub fn flow2d_error_split(
+pub fn flow2d_error(
     flow: Flow2d,
     order: usize,
     el: usize,

@@ -43,7 +43,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     ] {
         let errs: Vec<f64> = orders
             .iter()
-            .map(|&n| cases::flow2d_error_split(flow, n, el, 3, dt, t_end, dealias, sp))
+            .map(|&n| cases::flow2d_error(flow, n, el, 3, dt, t_end, dealias, sp))
             .collect::<Result<_, _>>()?;
         let ns: Vec<f64> = orders.iter().map(|&n| n as f64).collect();
         let lg: Vec<f64> = errs.iter().map(|e| e.log10()).collect();
@@ -69,7 +69,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
         for k in 1..=3 {
             let errs: Vec<f64> = dts
                 .iter()
-                .map(|&dt| cases::flow2d_error(flow, n, el, k, dt, t_end, dealias))
+                .map(|&dt| cases::flow2d_error(flow, n, el, k, dt, t_end, dealias, PnPn))
                 .collect::<Result<_, _>>()?;
             let slope = fitted_slope(&dts, &errs);
             push(

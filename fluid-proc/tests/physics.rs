@@ -21,7 +21,7 @@ fn laminar_closed_and_open_channels_are_exact_to_round_off() {
 fn spatial_table(flow: Flow2d, el: usize, orders: &[usize], t_end: f64, dealias: bool, sp: Splitting) -> Vec<f64> {
     println!("{flow:?}, {sp:?}: error vs N on {el}x{el} elements (BDF3, dt = 1e-3, t = {t_end})");
     let errs: Vec<f64> =
-        orders.iter().map(|&n| cases::flow2d_error_split(flow, n, el, 3, 1e-3, t_end, dealias, sp).unwrap()).collect();
+        orders.iter().map(|&n| cases::flow2d_error(flow, n, el, 3, 1e-3, t_end, dealias, sp).unwrap()).collect();
     for (n, e) in orders.iter().zip(&errs) {
         println!("  N = {n:>2}: {e:.3e}");
     }
@@ -99,8 +99,10 @@ fn pn_pn2_divergence_holds_to_the_solver_tolerance() {
 fn taylor_green_temporal_order_is_k() {
     let dts = [0.04, 0.02, 0.01];
     for k in 1..=3 {
-        let errs: Vec<f64> =
-            dts.iter().map(|&dt| cases::flow2d_error(Flow2d::TaylorGreen, 14, 2, k, dt, 1.0, false).unwrap()).collect();
+        let errs: Vec<f64> = dts
+            .iter()
+            .map(|&dt| cases::flow2d_error(Flow2d::TaylorGreen, 14, 2, k, dt, 1.0, false, Splitting::PnPn).unwrap())
+            .collect();
         let s = fitted_slope(&dts, &errs);
         println!("BDF{k}: errors {:.3e} {:.3e} {:.3e}  slope {s:.3}", errs[0], errs[1], errs[2]);
         assert!((s - k as f64).abs() < 0.25, "BDF{k}: slope {s}");
