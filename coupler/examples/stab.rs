@@ -20,6 +20,28 @@ use schemas::solver::CoupledSolver;
 use schemas::{Field, NodeFields};
 use std::path::Path;
 
+/// Advances the fluid on the feedback and publishes its fields; `None` (after printing the
+/// error) when the step fails.
+fn fluid_step(
+    fluid: &mut FluidRole,
+    step: u64,
+    t: f64,
+    dt: f64,
+    fb: &NodeFields,
+    fields: &mut NodeFields,
+) -> Option<schemas::solver::Diagnostics> {
+    match fluid.advance(step, t, dt, fb.as_ref()) {
+        Ok(d) => {
+            fluid.publish(fields.as_mut()).expect("publish fields");
+            Some(d)
+        }
+        Err(e) => {
+            println!("fluid error: {e}");
+            None
+        }
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let scene = Scene::load(Path::new(&args[1])).expect("scene");
@@ -52,15 +74,8 @@ fn main() {
         }
         part.publish(fb.as_mut()).expect("publish feedback");
         if !two_way {
-            let d = match fluid.advance(step, t, dt, fb.as_ref()) {
-                Ok(d) => d,
-                Err(e) => {
-                    println!("fluid error: {e}");
-                    break;
-                }
-            };
+            let Some(d) = fluid_step(&mut fluid, step, t, dt, &fb, &mut fields) else { break };
             t += dt;
-            fluid.publish(fields.as_mut()).expect("publish fields");
             let u = &fluid.solver().state.u;
             let wm = u[2].iter().fold(0.0f64, |a, b| a.max(b.abs()));
             println!("{:4} {:.3e} {:.5e} {:.2e} {:.3e}", step + 1, d.0[0], d.0[2], d.0[1], wm);
@@ -109,15 +124,8 @@ fn main() {
             }
         }
         phi_prev = Some(phi.clone());
-        let d = match fluid.advance(step, t, dt, fb.as_ref()) {
-            Ok(d) => d,
-            Err(e) => {
-                println!("fluid error: {e}");
-                break;
-            }
-        };
+        let Some(d) = fluid_step(&mut fluid, step, t, dt, &fb, &mut fields) else { break };
         t += dt;
-        fluid.publish(fields.as_mut()).expect("publish fields");
         let u = &fluid.solver().state.u;
         let (mut wm, mut wk) = (0.0f64, 0);
         for node in 0..n {
