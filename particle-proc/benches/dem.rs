@@ -21,7 +21,7 @@ use schemas::solver::CoupledSolver;
 use schemas::{CouplingGrid, NodeFields};
 use std::time::Instant;
 
-fn lammps_box(n: usize, friction: bool, threads: usize) -> Dem {
+fn lammps_box(n: usize, friction: bool, threads: usize, scheme: &str) -> Dem {
     let a = (4.0f64 / 1.3326).cbrt();
     let l = n as f64 * a;
     let mut p = ParticleParams::default();
@@ -41,6 +41,7 @@ fn lammps_box(n: usize, friction: bool, threads: usize) -> Dem {
     p.collision.skin = 0.1;
     p.collision.max_overlap = 0.5;
     p.time.dt = Some(1e-4);
+    p.time.scheme = scheme.into();
     (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, l + 0.5, Some(0));
     p.threads = threads;
     let cfg = p.validate().expect("anchor parameters");
@@ -123,8 +124,8 @@ fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Spl
     }
 }
 
-fn anchor(n: usize, friction: bool, threads: usize) -> Split {
-    let mut dem = lammps_box(n, friction, threads);
+fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
+    let mut dem = lammps_box(n, friction, threads, scheme);
     for _ in 0..100 {
         dem.step(1e-4, &FluidSource::None).expect("warm-up");
     }
@@ -144,10 +145,11 @@ fn bed_params(threads: usize, n: usize) -> ParticleParams {
     p
 }
 
-fn bed_collisions(bed: &Particles, threads: usize, steps: usize) -> Split {
+fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: &str) -> Split {
     let mut p = bed_params(threads, bed.len());
     p.model.preset = "dry".into();
     p.model.coupling = "dry".into();
+    p.time.scheme = scheme.into();
     let mut dem = Dem::new(p.validate().unwrap(), bed.clone()).unwrap();
     let dt = dem.cfg.dt;
     dem.step(dt, &FluidSource::None).unwrap();
@@ -190,7 +192,7 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
 }
 
 fn main() {
-    // arguments: [n] [anchor|bed] (both parts by default)
+    // arguments: [n] [anchor|bed] [t1|t2] [impulse|verlet] [b<N>] (all by default)
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
@@ -203,14 +205,19 @@ fn main() {
         Some(t) => vec![t],
         None => vec![1, 2],
     };
+    let schemes: Vec<&str> =
+        match ["impulse", "verlet"].into_iter().filter(|s| args.iter().any(|a| a == s)).collect::<Vec<_>>() {
+            v if v.is_empty() => vec!["impulse", "verlet"],
+            v => v,
+        };
     if only("anchor") {
         for &threads in &thread_counts {
-            report(
-                &format!("anchor fcc n={n} ({} particles), normal only", 4 * n * n * n),
-                threads,
-                &anchor(n, false, threads),
-            );
-            report(&format!("anchor fcc n={n}, with friction + rotation"), threads, &anchor(n, true, threads));
+            for &sc in &schemes {
+                let name = format!("anchor fcc n={n} ({} particles), {sc}, normal only", 4 * n * n * n);
+                report(&name, threads, &anchor(n, false, threads, sc));
+                let name = format!("anchor fcc n={n}, {sc}, with friction + rotation");
+                report(&name, threads, &anchor(n, true, threads, sc));
+            }
         }
     }
     if only("bed") {
@@ -226,8 +233,10 @@ fn main() {
             rep.steps
         );
         for &threads in &thread_counts {
-            let name = format!("settled bed {} particles, collisions only (EL3 contact model)", bed.len());
-            report(&name, threads, &bed_collisions(&bed, threads, 400));
+            for &sc in &schemes {
+                let name = format!("settled bed {} particles, {sc}, collisions only (EL3 contact model)", bed.len());
+                report(&name, threads, &bed_collisions(&bed, threads, 400, sc));
+            }
             for two_step in [false, true] {
                 let how = if two_step { "two-step" } else { "direct" };
                 let name = format!(

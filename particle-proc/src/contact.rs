@@ -117,9 +117,10 @@ pub fn damping_ratio(e: f64) -> f64 {
 pub struct Body {
     /// Radius at the contact (0 for a wall).
     pub r: f64,
-    /// Velocity and angular velocity at the start of the step.
-    pub v_start: V3,
-    pub w_start: V3,
+    /// The velocity and angular velocity the law reads: at the start of the step for
+    /// [`ContactLaw::impulse`], at the half step for [`ContactLaw::force`].
+    pub v: V3,
+    pub w: V3,
     /// n_contacts / m_t (0 for a wall or a fixed particle): the share of the slip mobility.
     pub slip_mobility: f64,
 }
@@ -203,6 +204,15 @@ impl ContactSum {
     }
 }
 
+/// What one contact gives in the velocity-Verlet scheme: the force on `i` (−force on `j`) and
+/// the torques on both.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PairForce {
+    pub force: V3,
+    pub torque_i: V3,
+    pub torque_j: V3,
+}
+
 /// Parameters of one contact.
 #[derive(Debug, Clone, Copy)]
 pub struct Pair {
@@ -217,6 +227,12 @@ pub struct Pair {
     pub spring: Spring,
     pub i_red: f64,
     pub r_roll: f64,
+}
+
+/// Magnitude of the normal force of eq. 30 along −n: overlap `d`, approach rate `u` = δ̇.
+#[inline(always)]
+fn normal_force(d: f64, u: f64, s: Spring) -> f64 {
+    s.k * d + s.eta * u
 }
 
 /// `∫ δ⁺ dt` over a step of length `dt` with δ linear between `d0` and `d1`, and the fraction
@@ -262,31 +278,12 @@ impl ContactLaw {
         let mut c = PairImpulse { impulse: scale(nm, -jn), ..Default::default() };
         if TAN && frac > 0.0 {
             let (i, j) = bodies();
-            // eq. 26 at the start of the step
-            let rot = cross(add(scale(i.w_start, i.r), scale(j.w_start, j.r)), nm);
-            let vij = add(sub(i.v_start, j.v_start), rot);
-            let vt = axpy(vij, -dot(vij, nm), nm); // eq. 27
-            let vt_n = norm(vt);
-            if self.tangential && vt_n > 0.0 {
-                let tau = frac * dt;
-                let h = eta * tau * (i.slip_mobility + j.slip_mobility);
-                let jt = (self.mu * jn.abs()).min(eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
-                let jt_v = scale(vt, -jt / vt_n);
-                c.impulse = add(c.impulse, jt_v);
-                if self.rotation {
-                    let t = cross(nm, jt_v); // eq. 40
-                    (c.ang_i, c.ang_j) = (scale(t, i.r), scale(t, j.r));
-                }
+            let roll = || (pair.i_red, pair.r_roll);
+            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, frac * dt, roll);
+            if let Some(jt) = jt {
+                c.impulse = add(c.impulse, jt);
             }
-            if self.rolling_on {
-                let wd = sub(i.w_start, j.w_start);
-                let wd_n = norm(wd);
-                if wd_n > 0.0 {
-                    let lr = (self.rolling * jn.abs() * pair.r_roll).min(pair.i_red * wd_n); // eq. 41
-                    c.ang_i = axpy(c.ang_i, -lr / wd_n, wd);
-                    c.ang_j = axpy(c.ang_j, lr / wd_n, wd);
-                }
-            }
+            (c.ang_i, c.ang_j) = (ang_i, ang_j);
         }
         if TAN && d1 > 0.0 && dt > 0.0 {
             // tangential and rolling for the next position update: their mean over the step
@@ -295,6 +292,83 @@ impl ContactLaw {
             c.torque_j = scale(c.ang_j, 1.0 / dt);
         }
         Some(c)
+    }
+
+    /// The instantaneous contact force and torques of a pair touching with overlap `d` > 0 at
+    /// separation `r` (from `i` to its partner, `dist` = |r|), for the velocity-Verlet scheme
+    /// (bodies at the half step): normal eq. 30, tangential eq. 35 with the slip shared among
+    /// the contacts as in [`ContactLaw::impulse`] (h = η_t Δt Σ n_k/m_t,k), collision torque
+    /// eq. 40, rolling torque eq. 41 capped at the `I_red |ω_Δ|/Δt` that stops ω_Δ within a
+    /// step. `TAN` as for [`ContactLaw::impulse`].
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn force<const TAN: bool>(
+        &self,
+        r: V3,
+        dist: f64,
+        d: f64,
+        s: Spring,
+        roll: impl FnOnce() -> (f64, f64),
+        bodies: impl FnOnce() -> (Body, Body),
+        dt: f64,
+    ) -> PairForce {
+        let n = scale(r, 1.0 / dist);
+        let (i, j) = bodies();
+        let f_n = normal_force(d, dot(sub(i.v, j.v), n), s);
+        let mut c = PairForce { force: scale(n, -f_n), ..Default::default() };
+        if TAN {
+            // the impulse form over a whole step in touch under the normal impulse F_n Δt
+            let (jt, ang_i, ang_j) = self.turn_impulses(n, &i, &j, f_n.abs() * dt, s.eta, dt, roll);
+            if let Some(jt) = jt {
+                c.force = axpy(c.force, 1.0 / dt, jt);
+            }
+            (c.torque_i, c.torque_j) = (scale(ang_i, 1.0 / dt), scale(ang_j, 1.0 / dt));
+        }
+        c
+    }
+
+    /// The tangential impulse on `i` (eq. 35; `None` without tangential friction or slip) and
+    /// the angular impulses on `i` and `j` (eqs. 40, 41) of a contact with normal `n` (from
+    /// `i` to `j`) in touch for `tau` under a normal impulse of magnitude `jn`, with the slip
+    /// at the bodies' velocities (eqs. 26, 27) and the shared trapezoidal slip update of the
+    /// module doc; `roll` gives I_red and the rolling radius r_ij.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn turn_impulses(
+        &self,
+        n: V3,
+        i: &Body,
+        j: &Body,
+        jn: f64,
+        eta: f64,
+        tau: f64,
+        roll: impl FnOnce() -> (f64, f64),
+    ) -> (Option<V3>, V3, V3) {
+        let (mut jt_v, mut ang_i, mut ang_j) = (None, [0.0; 3], [0.0; 3]);
+        let vij = add(sub(i.v, j.v), cross(add(scale(i.w, i.r), scale(j.w, j.r)), n)); // eq. 26
+        let vt = axpy(vij, -dot(vij, n), n); // eq. 27
+        let vt_n = norm(vt);
+        if self.tangential && vt_n > 0.0 {
+            let h = eta * tau * (i.slip_mobility + j.slip_mobility);
+            let jt = (self.mu * jn).min(eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
+            let jt = scale(vt, -jt / vt_n);
+            if self.rotation {
+                let t = cross(n, jt); // eq. 40
+                (ang_i, ang_j) = (scale(t, i.r), scale(t, j.r));
+            }
+            jt_v = Some(jt);
+        }
+        if self.rolling_on {
+            let wd = sub(i.w, j.w);
+            let wd_n = norm(wd);
+            if wd_n > 0.0 {
+                let (i_red, r_roll) = roll();
+                let lr = (self.rolling * jn * r_roll).min(i_red * wd_n); // eq. 41
+                ang_i = axpy(ang_i, -lr / wd_n, wd);
+                ang_j = axpy(ang_j, lr / wd_n, wd);
+            }
+        }
+        (jt_v, ang_i, ang_j)
     }
 
     /// Normal force on `i` (eq. 30) for the next position update, at separation `r` (from
@@ -309,7 +383,7 @@ impl ContactLaw {
         let n = scale(r, 1.0 / dist);
         let u = dot(v_ij, n);
         if d > 0.0 {
-            return scale(n, -(s.k * d + s.eta * u));
+            return scale(n, -normal_force(d, u, s));
         }
         if u <= 0.0 || -d >= u * dt {
             return [0.0; 3];

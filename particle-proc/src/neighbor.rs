@@ -39,6 +39,9 @@ pub struct NeighborList {
     /// Positions at the last build.
     x_ref: Vec<V3>,
     skin: f64,
+    /// Largest centre distance of a listed pair while the list is valid: d_max + skin at the
+    /// build, plus half the skin for each side's motion since.
+    reach_max: f64,
     pub builds: u64,
 }
 
@@ -125,6 +128,15 @@ impl NeighborList {
         4.0 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > self.skin * self.skin
     }
 
+    /// Every partner of a particle at `x` is in the same periodic image (farther than any
+    /// listed pair's reach from the periodic faces): the separation is `x_j − x`, the value
+    /// [`min_image`] gives, without the image tests.
+    #[inline(always)]
+    pub fn interior(&self, x: V3, dom: &Domain) -> bool {
+        let m = self.reach_max;
+        x[0] > m && x[0] < dom.lx - m && x[1] > m && x[1] < dom.ly - m
+    }
+
     /// Largest displacement since the last build exceeds half the skin (or never built).
     pub fn needs_rebuild(&self, p: &Particles, dom: &Domain) -> bool {
         if !self.built_for(p.len()) {
@@ -146,6 +158,7 @@ impl NeighborList {
         let n = p.len();
         let d_max = p.d.iter().cloned().fold(0.0, f64::max);
         let cut = d_max + self.skin;
+        self.reach_max = d_max + 2.0 * self.skin;
         let ls = [dom.lx, dom.ly, dom.z1 - dom.z0];
         let mut nc = ls.map(|l| ((l / cut).floor() as usize).max(1));
         // slabs along the periodic axis with more cells

@@ -136,11 +136,13 @@ pub struct TimeParams {
     /// blow up above ≈ 0.65 (e_n ≤ 0.03 at t_c/Δt_p = 10), so 0.5 by default; a binary
     /// impact is stable up to 2.
     pub max_dashpot: f64,
+    /// How a step integrates the contacts: "impulse" (default) or "verlet" ([`Scheme`]).
+    pub scheme: String,
 }
 
 impl Default for TimeParams {
     fn default() -> Self {
-        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0, max_dashpot: 0.5 }
+        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0, max_dashpot: 0.5, scheme: "impulse".into() }
     }
 }
 
@@ -318,6 +320,23 @@ impl Model {
     }
 }
 
+/// How a DEM step integrates the contacts (`time.scheme`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// Contact impulses integrated along the step with matched contact constants: second
+    /// order through contact onset and release, exact decay and phase per step (two pair
+    /// passes per step, `solver` and `contact` module docs). The default.
+    Impulse,
+    /// Velocity Verlet with the contact forces sampled at the step ends, as LAMMPS' `fix
+    /// nve/sphere` with a granular pair style: one pair pass per step, first order at contact
+    /// onset and release (the dashpot force jumps there). Only without hydrodynamic terms.
+    Verlet,
+}
+
+impl Scheme {
+    pub const NAMES: &'static str = "one of impulse, verlet";
+}
+
 /// The box: periodic in x, y; walls at `z0`, `z1`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Domain {
@@ -353,6 +372,7 @@ pub struct Config {
     pub substeps: u32,
     pub min_steps_per_contact: f64,
     pub max_dashpot: f64,
+    pub scheme: Scheme,
     pub domain: Domain,
     pub seed: u64,
     pub n_particles: usize,
@@ -573,6 +593,18 @@ impl ParticleParams {
             }
             None => lim.dt(),
         };
+        let scheme = match t.scheme.as_str() {
+            "impulse" => Scheme::Impulse,
+            "verlet" => Scheme::Verlet,
+            s => return Err(ParamError::new("time.scheme", format!("{s:?}"), Scheme::NAMES)),
+        };
+        if scheme == Scheme::Verlet && model.hydrodynamic() {
+            return Err(ParamError::new(
+                "time.scheme",
+                "\"verlet\"",
+                "\"impulse\" while a hydrodynamic term is on (verlet: models with collisions and body force only)",
+            ));
+        }
         let threads = if self.threads == 0 { 1 } else { self.threads };
         check::int_in("threads", threads as i64, 1, 1024)?;
 
@@ -597,6 +629,7 @@ impl ParticleParams {
             substeps: t.substeps,
             min_steps_per_contact: min_steps,
             max_dashpot,
+            scheme,
             domain: Domain { lx, ly, z0: 0.0, z1: lz },
             seed: b.seed,
             n_particles,
@@ -684,6 +717,17 @@ mod tests {
         let mut p = ParticleParams::default();
         p.model.drag = Some("magic".into());
         assert_eq!(p.validate().unwrap_err().key, "model.drag");
+        // the Verlet scheme: a known name, and only without hydrodynamic terms
+        let mut p = ParticleParams::default();
+        p.time.scheme = "leapfrog".into();
+        let e = p.validate().unwrap_err();
+        assert!(e.key == "time.scheme" && e.allowed.contains("impulse, verlet"), "{e}");
+        p.time.scheme = "verlet".into();
+        let e = p.validate().unwrap_err();
+        assert!(e.key == "time.scheme" && e.allowed.contains("hydrodynamic"), "{e}");
+        p.model.preset = "dry".into();
+        p.model.coupling = "dry".into();
+        assert_eq!(p.validate().expect("dry verlet").scheme, Scheme::Verlet);
     }
 
     #[test]

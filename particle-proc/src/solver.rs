@@ -25,11 +25,13 @@ use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
 use crate::error::{DemError, StepError};
 use crate::hydro::{C_M, Hydro, HydroForce, Sample};
 use crate::neighbor::{NeighborList, min_image};
-use crate::params::{Config, volume};
+use crate::params::{Config, Scheme, volume};
 use crate::particles::Particles;
 use crate::vec3::*;
 use rayon::prelude::*;
 use schemas::{CouplingGrid, Field, FieldsRef};
+
+mod verlet;
 
 /// Where the fluid quantities at the particles come from.
 #[derive(Debug)]
@@ -124,14 +126,15 @@ impl<T> Shared<T> {
     }
 
     /// # Safety
-    /// No other reference to element `i` may be live: the caller runs in one slab's task of
+    /// `i` is in bounds (a particle, entry or slab index of the data it was made from), and no
+    /// other reference to element `i` may be live: the caller runs in one slab's task of
     /// [`NeighborList::coloured`] and touches only particles of its own and the next slab, or
     /// entries of its own rows.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
     unsafe fn at(&self, i: usize) -> &mut T {
-        assert!(i < self.len);
-        // SAFETY: in bounds; exclusive by the caller's contract
+        debug_assert!(i < self.len);
+        // SAFETY: in bounds and exclusive by the caller's contract
         unsafe { &mut *self.ptr.add(i) }
     }
 
@@ -231,6 +234,10 @@ pub struct Dem {
     /// force (its z component).
     mass: Vec<f64>,
     mass_phys: Vec<f64>,
+    /// The diameter when all particles have one (the pair loops then need no diameters).
+    uniform_d: Option<f64>,
+    /// [`slip_mass`] of each particle.
+    slip_mass: Vec<f64>,
     inertia: Vec<f64>,
     body: Vec<f64>,
     motion: Vec<Motion>,
@@ -265,17 +272,34 @@ impl std::fmt::Debug for Dem {
 
 const CHUNK: usize = 256;
 
-/// n_contacts / m_t with the slip mass m_t = m/(1 + m r²/I) (m without rotation); 0 when fixed.
-#[inline]
-fn slip_mobility(n_contacts: u32, fixed: bool, rotation: bool, m: f64, inertia: f64, r: f64) -> f64 {
-    if fixed {
-        return 0.0;
+/// The slip mass m_t = m/(1 + m r²/I) of a particle (m without rotation); ∞ when fixed, so
+/// that its slip mobility n_contacts / m_t is 0.
+fn slip_mass(fixed: bool, rotation: bool, m: f64, inertia: f64, r: f64) -> f64 {
+    match (fixed, rotation) {
+        (true, _) => f64::INFINITY,
+        (false, true) => m / (1.0 + m * r * r / inertia),
+        (false, false) => m,
     }
-    let m_t = if rotation { m / (1.0 + m * r * r / inertia) } else { m };
-    n_contacts.max(1) as f64 / m_t
+}
+
+/// n_contacts / m_t (see [`Body`]).
+#[inline(always)]
+fn slip_mobility(n_contacts: u32, slip_mass: f64) -> f64 {
+    n_contacts.max(1) as f64 / slip_mass
 }
 
 impl ForceSummary {
+    /// Adds particle `i`'s sums (`limit`: `collision.max_overlap`).
+    #[inline(always)]
+    fn add(&mut self, i: usize, c: &ContactSum, torque_held: bool, limit: f64) {
+        self.contacts += c.n_contacts as u64;
+        self.max_overlap = self.max_overlap.max(c.max_overlap);
+        self.torque_held += torque_held as u64;
+        if c.max_overlap > limit && self.first_over.is_none() {
+            self.first_over = Some((i, c.max_overlap));
+        }
+    }
+
     /// The sums of two parts (exact: integer sums, maxima, the first index).
     fn merge(a: Self, b: Self) -> Self {
         Self {
@@ -305,6 +329,54 @@ fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, body: f64, 
         acc: scale(add(force, [0.0, 0.0, body]), 1.0 / mass),
         alpha: if rotation { scale(torque, 1.0 / inertia) } else { [0.0; 3] },
     }
+}
+
+/// What the closing passes do per particle: rotation, hydrodynamic terms, tangential or
+/// rolling contact terms.
+#[derive(Debug, Clone, Copy)]
+struct Flags {
+    rotation: bool,
+    hydro: bool,
+    turning: bool,
+}
+
+/// The largest squared speed and the first particle with a non-finite velocity of a slab.
+#[derive(Debug, Clone, Copy, Default)]
+struct Speeds {
+    v2: f64,
+    first_bad: Option<usize>,
+}
+
+impl Speeds {
+    #[inline(always)]
+    fn add(&mut self, i: usize, (v2, finite): (f64, bool)) {
+        self.v2 = self.v2.max(v2);
+        if !finite && self.first_bad.is_none() {
+            self.first_bad = Some(i);
+        }
+    }
+
+    /// # Safety
+    /// Slab `sl`'s entries of `out` have no other writer (the slab's task).
+    unsafe fn store(self, sl: usize, out: &CloseOut) {
+        // SAFETY: by the caller's contract
+        unsafe { (*out.v2.at(sl), *out.bad.at(sl)) = (self.v2, self.first_bad) };
+    }
+}
+
+/// Squared speed, and whether velocity and angular velocity are finite.
+#[inline(always)]
+fn speed_check(v: &V3, w: &V3) -> (f64, bool) {
+    // x·0 is NaN exactly for a non-finite x
+    let finite = (v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0 + w[0] * 0.0 + w[1] * 0.0 + w[2] * 0.0) == 0.0;
+    (dot(*v, *v), finite)
+}
+
+/// The half kick of the Verlet scheme: `v += h a`, `ω += h α` (α is 0 without rotation).
+#[inline(always)]
+fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64) {
+    *v = axpy(*v, h, m.acc);
+    *w = axpy(*w, h, m.alpha);
 }
 
 /// `x` moved back into `[0, l)` (periodic); one shift for the steps of a drift.
@@ -372,11 +444,15 @@ impl Dem {
         let c_m = if m.added_mass { C_M } else { 0.0 };
         let mass_phys: Vec<f64> = (0..n).map(|i| particles.beta[i] * volume(particles.d[i])).collect();
         let mass = (0..n).map(|i| (particles.beta[i] + c_m) * volume(particles.d[i])).collect();
-        let inertia =
+        let inertia: Vec<f64> =
             (0..n).map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5)).collect();
         let body =
             (0..n).map(|i| if m.body { -cfg.body_force(particles.d[i], particles.beta[i]) } else { 0.0 }).collect();
         let skin = cfg.skin * cfg.d_p;
+        let uniform_d = particles.d.first().copied().filter(|d0| particles.d.iter().all(|d| d == d0));
+        let slip_mass = (0..n)
+            .map(|i| slip_mass(particles.fixed[i], m.rotation, mass_phys[i], inertia[i], 0.5 * particles.d[i]))
+            .collect();
         Ok(Self {
             law,
             hydro,
@@ -396,6 +472,8 @@ impl Dem {
             pool: std::sync::Arc::new(pool),
             mass,
             mass_phys,
+            uniform_d,
+            slip_mass,
             inertia,
             body,
             motion: vec![Motion::default(); n],
@@ -476,7 +554,7 @@ impl Dem {
     /// Particle `k` as a contact partner with contact radius `r`.
     #[inline(always)]
     fn body_of(&self, k: usize, r: f64) -> Body {
-        Body { r, v_start: self.p.v[k], w_start: self.p.omega[k], slip_mobility: self.mobility[k] }
+        Body { r, v: self.p.v[k], w: self.p.omega[k], slip_mobility: self.mobility[k] }
     }
 
     /// Reduced rotational inertia of a pair (a fixed partner's side: the mobile one's).
@@ -589,7 +667,7 @@ impl Dem {
         let dom = &self.cfg.domain;
         let ri = 0.5 * self.p.d[i];
         let (z_old, z_new) = (self.x_old[i][2], self.p.x[i][2]);
-        let wall = Body { r: 0.0, v_start: [0.0; 3], w_start: [0.0; 3], slip_mobility: 0.0 };
+        let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
         for (w0, w1) in [(dom.z0 - z_old, dom.z0 - z_new), (dom.z1 - z_old, dom.z1 - z_new)] {
             if w0.abs() >= ri && w1.abs() >= ri {
                 continue;
@@ -736,6 +814,9 @@ impl Dem {
             return;
         }
         let (k, zeta, zeta_wall) = (self.law.k, self.law.zeta, self.law.zeta_wall);
+        // the matched constants make the impulse scheme's map exact; Verlet uses eq. 32's
+        let verlet = self.cfg.scheme == Scheme::Verlet;
+        let spring = |m: f64, z: f64| if verlet { Spring::exact(k, m, z) } else { Spring::matched(k, m, z, dt) };
         let (m, fixed) = (&self.mass_phys, &self.p.fixed);
         let mut mobile = (0..m.len()).filter(|&i| !fixed[i]).map(|i| m[i]);
         let m0 = mobile.next().unwrap_or(1.0);
@@ -749,19 +830,13 @@ impl Dem {
             Springs {
                 dt,
                 builds: self.nl.builds,
-                uniform: Some([
-                    Spring::matched(k, 0.5 * m0, zeta, dt),
-                    Spring::matched(k, m0, zeta, dt),
-                    Spring::matched(k, m0, zeta_wall, dt),
-                ]),
+                uniform: Some([spring(0.5 * m0, zeta), spring(m0, zeta), spring(m0, zeta_wall)]),
                 ..Default::default()
             }
         } else {
             let nl = &self.nl;
-            let entry = self
-                .pool
-                .install(|| nl.entry_pairs().map(|(i, j)| Spring::matched(k, m_eff(i, j), zeta, dt)).collect());
-            let wall = m.iter().map(|&mi| Spring::matched(k, mi, zeta_wall, dt)).collect();
+            let entry = self.pool.install(|| nl.entry_pairs().map(|(i, j)| spring(m_eff(i, j), zeta)).collect());
+            let wall = m.iter().map(|&mi| spring(mi, zeta_wall)).collect();
             Springs { dt, builds: self.nl.builds, uniform: None, entry, wall }
         };
     }
@@ -803,36 +878,53 @@ impl Dem {
         let this = &*self;
         let (cands, hydro) = (&sc.cands, &sc.hydro);
         let dt = this.springs.dt;
+        let verlet = this.cfg.scheme == Scheme::Verlet;
+        let m = &this.cfg.model;
+        let flags = Flags {
+            rotation: m.rotation,
+            hydro: m.hydrodynamic(),
+            turning: this.law.tangential || this.law.rolling_on,
+        };
         this.nl.coloured(&this.pool, |s| {
             let nl = &this.nl;
             let both = if slabs == 1 { &[s][..] } else { &[s, (s + 1) % slabs][..] };
-            if s % 2 == 0 {
+            if s % 2 == 0 && !verlet {
                 for &sl in both {
-                    let (mut m2, mut first_bad) = (0.0f64, None);
+                    let mut speeds = Speeds::default();
                     for k in nl.rows(sl) {
                         let i = nl.order[k] as usize;
-                        let (w2, finite) = this.update_velocity(i, update, hydro, &out);
-                        m2 = m2.max(w2);
-                        if !finite && first_bad.is_none() {
-                            first_bad = Some(i);
+                        speeds.add(i, this.update_velocity(i, update, hydro, &out));
+                    }
+                    // SAFETY: slab sl's entries: written by this task only
+                    unsafe { speeds.store(sl, &out) };
+                }
+            }
+            if verlet {
+                this.verlet_rows(s, dt, &out);
+            } else {
+                // SAFETY: written in phase 0 (by this task or, for phase 1, by its neighbours)
+                let v_max = both.iter().map(|&sl| unsafe { *out.v2.at(sl) }).fold(0.0, f64::max).sqrt();
+                let use_recorded = recorded.is_some_and(|b| v_max <= b);
+                this.force_rows(s, dt, v_max, use_recorded.then(|| &cands[s][..]), &out);
+            }
+            if s % 2 == 1 || slabs == 1 {
+                for &sl in both {
+                    let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
+                    for k in nl.rows(sl) {
+                        let i = nl.order[k] as usize;
+                        this.finish_particle(i, hydro, flags, &out, &mut sum);
+                        if verlet {
+                            // the closing half kick with the new accelerations
+                            speeds.add(i, this.kick(i, update.map(|dt| 0.5 * dt), &out));
                         }
                     }
                     // SAFETY: slab sl's entries: written by this task only
-                    unsafe { (*out.v2.at(sl), *out.bad.at(sl)) = (m2, first_bad) };
-                }
-            }
-            // SAFETY: written in phase 0 (by this task or, for phase 1, by its neighbours)
-            let v_max = both.iter().map(|&sl| unsafe { *out.v2.at(sl) }).fold(0.0, f64::max).sqrt();
-            let use_recorded = recorded.is_some_and(|b| v_max <= b);
-            this.force_rows(s, dt, v_max, use_recorded.then(|| &cands[s][..]), &out);
-            if s % 2 == 1 || slabs == 1 {
-                for &sl in both {
-                    let sum = nl
-                        .rows(sl)
-                        .map(|k| this.finish_particle(nl.order[k] as usize, hydro, &out))
-                        .fold(ForceSummary::default(), ForceSummary::merge);
-                    // SAFETY: slab sl's entry: written by this task only
-                    unsafe { *out.sums.at(sl) = sum };
+                    unsafe {
+                        *out.sums.at(sl) = sum;
+                        if verlet {
+                            speeds.store(sl, &out);
+                        }
+                    }
                 }
             }
         });
@@ -879,17 +971,29 @@ impl Dem {
         if m.rotation {
             *w = axpy(*w, 1.0 / self.inertia[i], ang);
         }
-        // x·0 is NaN exactly for a non-finite x
-        let finite = (v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0 + w[0] * 0.0 + w[1] * 0.0 + w[2] * 0.0) == 0.0;
-        (dot(*v, *v), finite)
+        speed_check(v, w)
+    }
+
+    /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` (nothing
+    /// with `h = None` or when fixed); its squared speed and whether it is finite.
+    #[inline(always)]
+    fn kick(&self, i: usize, h: Option<f64>, out: &CloseOut) -> (f64, bool) {
+        if self.p.fixed[i] {
+            return (0.0, true);
+        }
+        // SAFETY: particle i of a slab this task finishes (phase 1)
+        let (v, w, m) = unsafe { (out.v.at(i), out.w.at(i), *out.motion.at(i)) };
+        if let Some(h) = h {
+            half_kick(v, w, &m, h);
+        }
+        speed_check(v, w)
     }
 
     /// Stores the end-of-step forces of particle `i`, its a, α and slip mobility, clears its
-    /// contact sums for the next step, and returns its part of the step's sums.
+    /// contact sums for the next step, and adds its part of the step's sums to `sum`.
     #[inline(always)]
-    fn finish_particle(&self, i: usize, hydro: &[HydroForce], out: &CloseOut) -> ForceSummary {
-        let m = &self.cfg.model;
-        let (rot, hydro_on, turning) = (m.rotation, m.hydrodynamic(), self.law.tangential || self.law.rolling_on);
+    fn finish_particle(&self, i: usize, hydro: &[HydroForce], f: Flags, out: &CloseOut, sum: &mut ForceSummary) {
+        let Flags { rotation: rot, hydro: hydro_on, turning } = f;
         // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it
         let (c, tu, hs) = unsafe { (out.acc.at(i), out.turns.at(i), out.hstate.at(i)) };
         let torque = if turning { std::mem::take(tu).torque } else { [0.0; 3] };
@@ -904,18 +1008,11 @@ impl Dem {
         unsafe {
             *out.motion.at(i) = accelerations(f, t, fixed, rot, self.body[i], self.mass[i], self.inertia[i]);
             *out.n_contacts.at(i) = c.n_contacts;
-            *out.mobility.at(i) =
-                slip_mobility(c.n_contacts, fixed, rot, self.mass_phys[i], self.inertia[i], 0.5 * self.p.d[i]);
+            *out.mobility.at(i) = slip_mobility(c.n_contacts, self.slip_mass[i]);
         }
-        let sum = ForceSummary {
-            contacts: c.n_contacts as u64,
-            max_overlap: c.max_overlap,
-            torque_held: (hydro_on && h.torque_held) as u64,
-            first_over: (c.max_overlap > self.cfg.max_overlap).then_some((i, c.max_overlap)),
-        };
+        sum.add(i, c, hydro_on && h.torque_held, self.cfg.max_overlap);
         // cleared for the next step's sums
         *c = ContactSum::default();
-        sum
     }
 
     fn rebuild_if_needed(&mut self) {
@@ -1014,30 +1111,36 @@ impl Dem {
         // 1. drift and predictors; the first particle outside the domain or not finite, and
         // whether one moved far enough for a new neighbour list
         let hydro_on = self.cfg.model.hydrodynamic();
+        let verlet = self.cfg.scheme == Scheme::Verlet;
         let (left, moved) = {
             let (motion, fixed, nl) = (&self.motion, &self.p.fixed, &self.nl);
             let listed = nl.built_for(fixed.len());
-            let (x, v, w) = (&mut self.p.x, &self.p.v, &self.p.omega);
+            let (x, v, w) = (&mut self.p.x, &mut self.p.v, &mut self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
             self.pool.install(|| {
-                (x, xo, vp, wp)
+                (x, xo, vp, wp, v, w)
                     .into_par_iter()
                     .enumerate()
                     .with_min_len(CHUNK)
-                    .map(|(i, (x, xo, vp, wp))| {
-                        *xo = *x;
+                    .map(|(i, (x, xo, vp, wp, v, w))| {
+                        if !verlet {
+                            *xo = *x; // the impulse pass's start of the step
+                        }
                         if fixed[i] {
                             *vp = [0.0; 3];
                             *wp = [0.0; 3];
                             return (None, false);
                         }
                         let a = motion[i].acc;
-                        let mut xn = add(*x, axpy(scale(v[i], dt), 0.5 * dt * dt, a));
+                        let mut xn = add(*x, axpy(scale(*v, dt), 0.5 * dt * dt, a));
                         (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
                         *x = xn;
                         if hydro_on {
-                            *vp = axpy(v[i], dt, a);
-                            *wp = if rotation { axpy(w[i], dt, motion[i].alpha) } else { [0.0; 3] };
+                            *vp = axpy(*v, dt, a);
+                            *wp = if rotation { axpy(*w, dt, motion[i].alpha) } else { [0.0; 3] };
+                        }
+                        if verlet {
+                            half_kick(v, w, &motion[i], 0.5 * dt); // x_{n+1} = x_n + Δt v_{n+½}
                         }
                         let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
                         ((!inside).then_some(i), !listed || nl.displaced(i, xn, &dom))
@@ -1062,7 +1165,7 @@ impl Dem {
             let (nl, p) = (&mut self.nl, &self.p);
             self.pool.install(|| nl.build(&p.x, p, &dom));
         }
-        if self.gap_builds != self.nl.builds || self.gaps.len() != self.nl.list.len() {
+        if !verlet && (self.gap_builds != self.nl.builds || self.gaps.len() != self.nl.list.len()) {
             self.refresh_gaps();
         }
         self.match_springs(dt);
@@ -1080,7 +1183,7 @@ impl Dem {
         let t2 = std::time::Instant::now();
         // 4. contact impulses, and the force pass's candidates for speeds up to a bound
         let v_bound = self.candidate_speed_factor * self.v_max;
-        {
+        if !verlet {
             sc.cands.resize_with(self.nl.slabs, Vec::new);
             let out = ImpulseOut {
                 gaps: Shared::new(&mut self.gaps),
@@ -1092,8 +1195,9 @@ impl Dem {
             this.nl.coloured(&this.pool, |s| this.impulse_rows(s, dt, v_bound, &out));
         }
         self.scratch = sc;
-        // 5. velocity update, forces for the next drift, accelerations
-        let closed = self.close_step(Some(dt), Some(v_bound));
+        // 5. velocity update, forces for the next drift, accelerations (Verlet: the forces and
+        // the closing half kick)
+        let closed = self.close_step(Some(dt), (!verlet).then_some(v_bound));
         let (summary, bad) = (closed.forces, closed.bad);
         self.v_max = closed.v_max;
         let t3 = std::time::Instant::now();
@@ -1235,19 +1339,7 @@ impl Dem {
             (listed == Some(1)).then(|| (0..n).map(|k| [f((k == 0) as usize), f(0), f(0)]).collect());
         self.p = p;
         self.primed = primed;
-        let rot = self.cfg.model.rotation;
-        self.mobility = (0..self.p.len())
-            .map(|i| {
-                slip_mobility(
-                    self.n_contacts[i],
-                    self.p.fixed[i],
-                    rot,
-                    self.mass_phys[i],
-                    self.inertia[i],
-                    0.5 * self.p.d[i],
-                )
-            })
-            .collect();
+        self.mobility = self.n_contacts.iter().zip(&self.slip_mass).map(|(&n, &m_t)| slip_mobility(n, m_t)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
         // are summed in the same order; derived per-entry data follows from it
         self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
@@ -1264,39 +1356,41 @@ impl Dem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bedgen::Rng;
-    use crate::verify::dry_params;
+    use crate::verify::threads::{dense_box, state_bits};
 
     /// The force pass over the candidates the impulse pass recorded and over every row give
     /// the same sums: a dense frictional box with walls, run both ways, is bit-identical.
     #[test]
     fn recorded_candidates_and_the_full_scan_agree_bit_for_bit() {
         let run = |factor: f64| {
-            let mut p = dry_params(0.3, 0.4);
-            p.model.rolling = Some(true);
-            p.collision.max_overlap = 0.5;
-            let d = p.physics.d_p;
-            (p.bed.lx, p.bed.ly, p.bed.lz) = (6.0 * d, 7.0 * d, 5.0 * d);
-            let cfg = p.validate().expect("valid box");
-            let mut rng = Rng::new(11);
-            let mut parts = Particles::default();
-            for k in 0..300 {
-                let (i, j, l) = (k % 6, (k / 6) % 7, k / 42);
-                let x = [(i as f64 + 0.5) * d, (j as f64 + 0.5) * d, (0.55 + 0.62 * l as f64) * d];
-                parts.push(x, d * (0.9 + 0.1 * rng.uniform()), cfg.beta, false);
-                parts.v[k] = [0, 1, 2].map(|_| rng.range(-1.0, 1.0));
-            }
-            let mut dem = Dem::new(cfg, parts).expect("box");
+            let mut dem = dense_box(1, "impulse");
             dem.candidate_speed_factor = factor;
             let dt = dem.cfg.dt;
             for _ in 0..300 {
                 dem.step(dt, &FluidSource::None).expect("box step");
             }
-            let bits = |v: &[V3]| v.iter().flatten().map(|c| c.to_bits()).collect::<Vec<_>>();
-            (bits(&dem.p.x), bits(&dem.p.v), bits(&dem.p.omega), dem.stats.contacts)
+            (state_bits(&dem), dem.stats.contacts)
         };
         let (recorded, full) = (run(2.0), run(0.0));
-        assert!(recorded.3 > 0, "the box has contacts");
+        assert!(recorded.1 > 0, "the box has contacts");
         assert!(recorded == full, "candidate pass and full scan differ");
+    }
+
+    /// A Verlet run restored from a checkpoint continues bit for bit.
+    #[test]
+    fn verlet_checkpoint_restart_continues_bit_for_bit() {
+        let mut a = dense_box(2, "verlet");
+        let dt = a.cfg.dt;
+        for _ in 0..100 {
+            a.step(dt, &FluidSource::None).expect("box step");
+        }
+        let saved = a.state_bytes();
+        let mut b = dense_box(1, "verlet");
+        assert!(b.restore_bytes(&saved).expect("restore").is_empty());
+        for _ in 0..100 {
+            a.step(dt, &FluidSource::None).expect("box step");
+            b.step(dt, &FluidSource::None).expect("box step");
+        }
+        assert!(a.stats.contacts > 0 && state_bits(&a) == state_bits(&b), "restart differs");
     }
 }

@@ -21,7 +21,7 @@ fn oblique_impacts_match_rigid_body_theory() {
 
 #[test]
 fn energy_is_conserved_for_elastic_frictionless_collisions() {
-    assert_rows(verify::energy::energy_rows(1000));
+    assert_rows(verify::energy::energy_rows(1000, "impulse", &[10.0, 20.0, 40.0]));
 }
 
 #[test]
@@ -48,4 +48,12 @@ fn one_and_two_threads_are_bit_identical() {
 #[test]
 fn a_settled_bed_has_random_close_packing_and_a_fixed_bottom_layer() {
     assert_rows(verify::bed::bed_rows(3000));
+}
+
+/// The velocity-Verlet scheme: first-order restitution, energy, 1 vs 2 threads.
+#[test]
+fn the_verlet_scheme_converges_at_first_order_conserves_energy_and_is_deterministic() {
+    assert_rows(verify::impact::verlet_restitution_rows());
+    assert_rows(verify::energy::energy_rows(1000, "verlet", &[10.0, 20.0]));
+    assert_rows(verify::threads::verlet_thread_rows());
 }

@@ -8,10 +8,11 @@ use crate::params::{contact_time, volume};
 use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource};
 
-/// Relative energy change after `t_end` contact times·100 and the number of collisions
-/// (total contact duration / t_c), at `steps` steps per contact.
-pub fn energy_drift(n: usize, steps: f64) -> (f64, f64) {
+/// Relative energy change after 300 contact times and the number of collisions (total
+/// contact duration / t_c), at `steps` steps per contact with the integration `scheme`.
+pub fn energy_drift(n: usize, steps: f64, scheme: &str) -> (f64, f64) {
     let mut p = dry_params(1.0, 0.0);
+    p.time.scheme = scheme.into();
     p.model.tangential = Some(false);
     let d = p.physics.d_p;
     let phi = 0.2;
@@ -53,23 +54,31 @@ pub fn energy_drift(n: usize, steps: f64) -> (f64, f64) {
     ((e1 - e0).abs() / e0, 0.5 * contact_time_sum / tc)
 }
 
-pub fn energy_rows(n: usize) -> Vec<Row> {
-    let ns = [10.0, 20.0, 40.0];
-    let res: Vec<(f64, f64)> = ns.iter().map(|s| energy_drift(n, *s)).collect();
+/// Energy rows of `n` particles with the integration `scheme` (the Verlet rows are named
+/// `energy_verlet_…`); `ns`: the steps per contact, at least two.
+pub fn energy_rows(n: usize, scheme: &str, ns: &[f64]) -> Vec<Row> {
+    let res: Vec<(f64, f64)> = ns.iter().map(|s| energy_drift(n, *s, scheme)).collect();
+    let name = if scheme == "impulse" { format!("energy_n{n}") } else { format!("energy_{scheme}_n{n}") };
     let mut rows = Vec::new();
     for (s, (drift, coll)) in ns.iter().zip(&res) {
-        // 1e-6 relative per collision: two orders above the measured 1e-7 at 10 steps; the
-        // drift falls at second order to a round-off floor of ~2e-9 (VERIFICATION.md)
-        rows.push(Row::new(format!("energy_n{n}_steps{s}"), "|dE|/E per collision", drift / coll, 0.0, 1e-6));
+        // 1e-6 relative per collision: an order above the measured 1e-7 (both schemes) at 10
+        // steps; the drift falls at second order or faster to a round-off floor of ~2e-9
+        // (VERIFICATION.md)
+        rows.push(Row::new(format!("{name}_steps{s}"), "|dE|/E per collision", drift / coll, 0.0, 1e-6));
     }
     rows.push(Row::at_least(
-        format!("energy_n{n}"),
-        "collisions at 20 steps (>= 2 per particle)",
+        name.clone(),
+        format!("collisions at {} steps (>= 2 per particle)", ns[1]),
         res[1].1,
         2.0 * n as f64,
     ));
-    // order between 10 and 20 steps per contact (above the round-off floor)
+    // order between the first two step counts (above the round-off floor)
     let order = -fit_slope(&ns[..2], &[res[0].0 / res[0].1, res[1].0 / res[1].1]);
-    rows.push(Row::at_least(format!("energy_n{n}_order"), "order of drift per collision, 10 to 20 steps", order, 2.0));
+    rows.push(Row::at_least(
+        format!("{name}_order"),
+        format!("order of drift per collision, {} to {} steps", ns[0], ns[1]),
+        order,
+        2.0,
+    ));
     rows
 }

@@ -16,9 +16,11 @@ use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource};
 
 /// Measured restitution and contact time (relative to the exact ones) of a normal impact at
-/// `steps` steps per contact; `phase` ∈ [0, 1) sets where in a step the contact begins.
-pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
+/// `steps` steps per contact with the integration `scheme` (`time.scheme`); `phase` ∈ [0, 1)
+/// sets where in a step the contact begins.
+pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -> (f64, f64) {
     let mut p = dry_params(e, 0.0);
+    p.time.scheme = scheme.into();
     p.model.tangential = Some(false);
     p.model.rotation = Some(false);
     let d = p.physics.d_p;
@@ -70,6 +72,11 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
     (rel_out / rel_in, (t_out - t_in) / tc)
 }
 
+/// [`normal_impact`] with the contact beginning at 0, ¼, ½ and ¾ of a step.
+fn onset_phases(e: f64, steps: f64, wall: bool, scheme: &str) -> Vec<(f64, f64)> {
+    [0.0, 0.25, 0.5, 0.75].iter().map(|ph| normal_impact(e, steps, wall, *ph, scheme)).collect()
+}
+
 /// Restitution and contact-time rows: within 1 % at 10, 20 and 40 steps per contact, the
 /// worst of four onset phases (the contact may begin anywhere in a step), and the order of
 /// convergence over 10…80 steps: at least 2, the integrator's order (the matched constants
@@ -77,7 +84,6 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64) -> (f64, f64) {
 /// at 2–4).
 pub fn restitution_rows() -> Vec<Row> {
     let mut rows = Vec::new();
-    let phases = [0.0, 0.25, 0.5, 0.75];
     for wall in [false, true] {
         let kind = if wall { "wall" } else { "pair" };
         for e in [0.05, 0.3, 0.7, 0.99] {
@@ -86,7 +92,7 @@ pub fn restitution_rows() -> Vec<Row> {
             let worst: Vec<(f64, f64)> = ns
                 .iter()
                 .map(|n| {
-                    let res: Vec<(f64, f64)> = phases.iter().map(|ph| normal_impact(e, *n, wall, *ph)).collect();
+                    let res = onset_phases(e, *n, wall, "impulse");
                     let worst_of = |f: fn(&(f64, f64), f64) -> f64| {
                         res.iter().map(|r| f(r, e)).max_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()))
                     };
@@ -120,6 +126,32 @@ pub fn restitution_rows() -> Vec<Row> {
                     ));
                 }
             }
+        }
+    }
+    rows
+}
+
+/// The velocity-Verlet scheme's restitution (`time.scheme = "verlet"`, the LAMMPS-like
+/// trade of accuracy for one pair pass per step): its dashpot force jumps at onset and
+/// release and is sampled at the step ends, so the error is first order in Δt and large at
+/// low e_n (89 % at e_n = 0.05, 23 % at 0.3, 0.4 % at 0.99 at 10 steps per contact,
+/// VERIFICATION.md). Rows: the order over 10…80 steps per contact, worst onset phase, at
+/// least 0.9 (1 expected).
+pub fn verlet_restitution_rows() -> Vec<Row> {
+    let mut rows = Vec::new();
+    let ns = [10.0, 20.0, 40.0, 80.0];
+    for wall in [false, true] {
+        let kind = if wall { "wall" } else { "pair" };
+        for e in [0.05, 0.3, 0.7, 0.99] {
+            let worst =
+                |n: &f64| onset_phases(e, *n, wall, "verlet").iter().map(|r| (r.0 / e - 1.0).abs()).fold(0.0, f64::max);
+            let err: Vec<f64> = ns.iter().map(worst).collect();
+            rows.push(Row::at_least(
+                format!("restitution_verlet_{kind}_e{e}_order"),
+                "order (≥ 0.9; first order at onset)",
+                -fit_slope(&ns, &err),
+                0.9,
+            ));
         }
     }
     rows

@@ -54,12 +54,15 @@ pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Report {
         rows.extend(f());
     };
     case("restitution / contact_time", &impact::restitution_rows);
+    case("restitution (verlet)", &impact::verlet_restitution_rows);
     case("oblique", &impact::oblique_rows);
-    case("energy", &|| energy::energy_rows(1000));
+    case("energy", &|| energy::energy_rows(1000, "impulse", &[10.0, 20.0, 40.0]));
+    case("energy (verlet)", &|| energy::energy_rows(1000, "verlet", &[10.0, 20.0]));
     case("settling", &settling::settling_rows);
     case("interpolation", &coupling::interpolation_rows);
     case("deposition", &coupling::deposition_rows);
     case("threads", &threads::thread_rows);
+    case("threads (verlet)", &threads::verlet_thread_rows);
     progress("bed");
     let (bed_rows, bed_profile) = bed::bed_rows_with_profile(if suite == Suite::Full { 20_000 } else { 3_000 });
     rows.extend(bed_rows);

@@ -1,10 +1,14 @@
 //! Determinism: the full EL3 model (every force and torque, interpolation, bed surface,
 //! deposition, sub-steps) on a settled bed under a shear flow, 1 thread vs 2 threads, must
-//! give bit-identical particle states and published fields.
+//! give bit-identical particle states and published fields; and a dense dry box with
+//! friction, rolling and walls under the velocity-Verlet scheme, likewise.
 
-use super::Row;
+use super::{Row, dry_params};
+use crate::bedgen::Rng;
 use crate::params::ParticleParams;
+use crate::particles::Particles;
 use crate::role::ParticleRole;
+use crate::solver::{Dem, FluidSource};
 use schemas::solver::CoupledSolver;
 use schemas::{CouplingGrid, Field, NodeFields};
 
@@ -72,5 +76,51 @@ pub fn thread_rows() -> Vec<Row> {
     vec![
         Row::new("threads_1_vs_2_state", "values differing in bits (x, v, omega)", diff(&s1, &s2), 0.0, 0.0),
         Row::new("threads_1_vs_2_published", "values differing in bits (phi, f_pf)", diff(&o1, &o2), 0.0, 0.0),
+    ]
+}
+
+/// A dense dry box with friction, rolling resistance and both walls: 300 particles of
+/// diameters 0.9–1.0 d_p with random velocities in a 6 × 7 × 5 d_p box (e_n = 0.3, μ = 0.4).
+pub fn dense_box(threads: usize, scheme: &str) -> Dem {
+    let mut p = dry_params(0.3, 0.4);
+    p.model.rolling = Some(true);
+    p.collision.max_overlap = 0.5;
+    p.time.scheme = scheme.into();
+    p.threads = threads;
+    let d = p.physics.d_p;
+    (p.bed.lx, p.bed.ly, p.bed.lz) = (6.0 * d, 7.0 * d, 5.0 * d);
+    let cfg = p.validate().expect("valid box");
+    let mut rng = Rng::new(11);
+    let mut parts = Particles::default();
+    for k in 0..300 {
+        let (i, j, l) = (k % 6, (k / 6) % 7, k / 42);
+        let x = [(i as f64 + 0.5) * d, (j as f64 + 0.5) * d, (0.55 + 0.62 * l as f64) * d];
+        parts.push(x, d * (0.9 + 0.1 * rng.uniform()), cfg.beta, false);
+        parts.v[k] = [0, 1, 2].map(|_| rng.range(-1.0, 1.0));
+    }
+    Dem::new(cfg, parts).expect("box")
+}
+
+/// The bits of positions, velocities and angular velocities.
+pub fn state_bits(dem: &Dem) -> Vec<u64> {
+    let p = &dem.p;
+    p.x.iter().chain(&p.v).chain(&p.omega).flatten().map(|c| c.to_bits()).collect()
+}
+
+/// [`dense_box`] with the Verlet scheme, 300 steps on 1 and 2 threads.
+pub fn verlet_thread_rows() -> Vec<Row> {
+    let run = |threads: usize| {
+        let mut dem = dense_box(threads, "verlet");
+        let dt = dem.cfg.dt;
+        for _ in 0..300 {
+            dem.step(dt, &FluidSource::None).expect("box step");
+        }
+        (state_bits(&dem), dem.stats.contacts)
+    };
+    let ((s1, c1), (s2, _)) = (run(1), run(2));
+    let differ = s1.iter().zip(&s2).filter(|(a, b)| a != b).count() + s1.len().abs_diff(s2.len());
+    vec![
+        Row::at_least("threads_verlet_box_contacts", "touching contacts at the end (> 0)", c1 as f64, 1.0),
+        Row::new("threads_verlet_1_vs_2_state", "values differing in bits (x, v, omega)", differ as f64, 0.0, 0.0),
     ]
 }
