@@ -605,11 +605,12 @@ impl Dem {
             let row = nl.row(k);
             // SAFETY: the entries of this slab's rows
             let gaps = unsafe { out.gaps.slice(row.clone()) };
+            let interior = nl.interior(xi, dom);
             for (m, (&j, g)) in nl.list[row.clone()].iter().zip(gaps).enumerate() {
                 let (e, j) = (row.start + m, j as usize);
                 let rj = 0.5 * d[j];
                 let reach = ri + rj;
-                let r1 = min_image(xi, x[j], dom.lx, dom.ly);
+                let r1 = if interior { sub(x[j], xi) } else { min_image(xi, x[j], dom.lx, dom.ly) };
                 let g1 = dot(r1, r1) - reach * reach;
                 let g0 = std::mem::replace(g, g1);
                 if g1 < onset * (2.0 * reach + onset) {
