@@ -192,7 +192,7 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
 }
 
 fn main() {
-    // arguments: [n] [anchor|bed] [t1|t2] [impulse|verlet] [b<N>] (all by default)
+    // arguments: [n] [anchor|bed] [t1|t2] [impulse|verlet] [normal|friction] [b<N>] (all by default)
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
@@ -212,11 +212,17 @@ fn main() {
         };
     if only("anchor") {
         for &threads in &thread_counts {
+            let laws =
+                |law: &str| !args.iter().any(|a| a == "normal" || a == "friction") || args.iter().any(|a| a == law);
             for &sc in &schemes {
-                let name = format!("anchor fcc n={n} ({} particles), {sc}, normal only", 4 * n * n * n);
-                report(&name, threads, &anchor(n, false, threads, sc));
-                let name = format!("anchor fcc n={n}, {sc}, with friction + rotation");
-                report(&name, threads, &anchor(n, true, threads, sc));
+                if laws("normal") {
+                    let name = format!("anchor fcc n={n} ({} particles), {sc}, normal only", 4 * n * n * n);
+                    report(&name, threads, &anchor(n, false, threads, sc));
+                }
+                if laws("friction") {
+                    let name = format!("anchor fcc n={n}, {sc}, with friction + rotation");
+                    report(&name, threads, &anchor(n, true, threads, sc));
+                }
             }
         }
     }

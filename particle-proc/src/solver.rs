@@ -13,7 +13,10 @@
 //! second order through contact onset and release, and the contact constants are matched to
 //! Δt so that a contact's decay and phase per step are exact ([`crate::contact::Spring`]).
 //! The order is measured in `verify` (restitution vs steps per contact, Stokes settling
-//! transient vs Δt).
+//! transient vs Δt). This is the default `time.scheme = "impulse"`; `"verlet"` (dry models
+//! only) replaces steps 2–4 by one pass of point-sampled contact forces at the half-step
+//! velocities and two half kicks (the `verlet` module): first order at contact onset and
+//! release, one pair pass instead of two.
 //!
 //! Each pair is evaluated once and added to both particles in the slab-coloured passes of
 //! [`crate::neighbor`], so every particle sums its contacts in an order fixed by the list and
