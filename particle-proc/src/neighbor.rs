@@ -14,7 +14,7 @@
 
 use crate::params::Domain;
 use crate::particles::Particles;
-use crate::vec3::V3;
+use crate::vec3::{V3, sub};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -64,6 +64,15 @@ fn around(nc: usize, c: usize, periodic: bool) -> impl Iterator<Item = usize> {
         }
     }
     v.into_iter().take(m)
+}
+
+/// The cells a particle of one cell scans in the build: member ranges, the first `own` in its
+/// own slab layer (3 × 3 at most in each of two layers).
+#[derive(Debug, Clone, Copy, Default)]
+struct Stencil {
+    ranges: [(u32, u32); 18],
+    n: usize,
+    own: usize,
 }
 
 /// Slab count for `nc` cell layers: 1, 2, even, and a multiple of 4 from 8 layers on (equal
@@ -204,41 +213,67 @@ impl NeighborList {
             })
             .collect();
         let b = 1 - a;
+        let any_fixed = p.fixed.iter().any(|&f| f);
+        // a particle more than two cells from both periodic faces scans cells of its own image
+        // only (cell indices c ± 1 without wrap, separations below L/2): `min_image` would
+        // return the plain difference
+        let far = [2.0 * h[0], 2.0 * h[1]];
         // per slab: the rows of its particles (in `order`), as row lengths and partners
         let per_slab: Vec<(Vec<u32>, Vec<u32>)> = (0..slabs)
             .into_par_iter()
             .map(|s| {
                 let mine = &order[slab_start[s] as usize..slab_start[s + 1] as usize];
+                // the own layer (partners of higher index) and the next one (all partners),
+                // except that with 2 slabs slab 0 owns the pairs across
+                let next = match slabs {
+                    1 => None,
+                    2 if s == 1 => None,
+                    _ => Some((s + 1) % slabs),
+                };
+                // per cell (kb, kz) of this layer: the member ranges of the cells it scans, the
+                // first `own` of them in its own layer
+                let stencils: Vec<Stencil> = (0..nc[b] * nc[2])
+                    .map(|cell| {
+                        let (cb, cz) = (cell % nc[b], cell / nc[b]);
+                        let mut st = Stencil::default();
+                        for (la, own) in [(s, true)].into_iter().chain(next.map(|l| (l, false))) {
+                            for kz in around(nc[2], cz, false) {
+                                for kb in around(nc[b], cb, true) {
+                                    let mut c = [0; 3];
+                                    (c[a], c[b], c[2]) = (la, kb, kz);
+                                    let c = idx(c);
+                                    st.ranges[st.n] = (cstart[c], cstart[c + 1]);
+                                    st.n += 1;
+                                }
+                            }
+                            if own {
+                                st.own = st.n;
+                            }
+                        }
+                        st
+                    })
+                    .collect();
                 let (mut lens, mut list) = (Vec::with_capacity(mine.len()), Vec::with_capacity(8 * mine.len()));
                 for &i in mine {
                     let iu = i as usize;
-                    let (xi, ci, fixed_i) = (x[iu], cells[iu], p.fixed[iu]);
+                    let (xi, ci, fixed_i) = (x[iu], cells[iu], any_fixed && p.fixed[iu]);
                     let ri = 0.5 * (p.d[iu] + self.skin);
+                    let interior =
+                        xi[0] > far[0] && xi[0] < dom.lx - far[0] && xi[1] > far[1] && xi[1] < dom.ly - far[1];
                     let before = list.len();
-                    // the own layer (partners of higher index) and the next one (all partners),
-                    // except that with 2 slabs slab 0 owns the pairs across
-                    let next = match slabs {
-                        1 => None,
-                        2 if s == 1 => None,
-                        _ => Some((ci[a] + 1) % slabs),
-                    };
-                    for (la, own) in [(ci[a], true)].into_iter().chain(next.map(|l| (l, false))) {
-                        for kz in around(nc[2], ci[2], false) {
-                            for kb in around(nc[b], ci[b], true) {
-                                let mut c = [0; 3];
-                                (c[a], c[b], c[2]) = (la, kb, kz);
-                                let c = idx(c);
-                                let cell = cstart[c] as usize..cstart[c + 1] as usize;
-                                for (&j, q) in members[cell.clone()].iter().zip(&packed[cell]) {
-                                    if (own && j <= i) || (fixed_i && p.fixed[j as usize]) {
-                                        continue;
-                                    }
-                                    let r = min_image(xi, [q[0], q[1], q[2]], dom.lx, dom.ly);
-                                    let reach = ri + q[3];
-                                    if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < reach * reach {
-                                        list.push(j);
-                                    }
-                                }
+                    let st = &stencils[ci[b] + nc[b] * ci[2]];
+                    for (k, &(c0, c1)) in st.ranges[..st.n].iter().enumerate() {
+                        let own = k < st.own;
+                        let cell = c0 as usize..c1 as usize;
+                        for (&j, q) in members[cell.clone()].iter().zip(&packed[cell]) {
+                            if (own && j <= i) || (fixed_i && p.fixed[j as usize]) {
+                                continue;
+                            }
+                            let xj = [q[0], q[1], q[2]];
+                            let r = if interior { sub(xj, xi) } else { min_image(xi, xj, dom.lx, dom.ly) };
+                            let reach = ri + q[3];
+                            if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < reach * reach {
+                                list.push(j);
                             }
                         }
                     }
