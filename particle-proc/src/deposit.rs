@@ -44,6 +44,20 @@ impl AxisWeights {
         }
         self
     }
+    /// The weights as runs of consecutive nodes: (first node, weights). A periodic axis has
+    /// two runs where the kernel wraps, otherwise one.
+    fn runs(&self) -> impl Iterator<Item = (usize, &[f64])> + '_ {
+        let mut k = 0;
+        std::iter::from_fn(move || {
+            let start = k;
+            k += 1;
+            while k < self.idx.len() && self.idx[k] == self.idx[k - 1] + 1 {
+                k += 1;
+            }
+            (start < self.idx.len()).then(|| (self.idx[start] as usize, &self.g[start..k]))
+        })
+    }
+
     /// Weight of node `i` (0 when untouched).
     pub fn at(&self, i: usize) -> f64 {
         self.idx.iter().position(|v| *v as usize == i).map_or(0.0, |n| self.g[n])
@@ -97,6 +111,17 @@ fn wall_axis(c: &[f64], w: &[f64], z: f64, sigma: f64, rc: f64) -> AxisWeights {
         out.g.push(g);
     }
     out.normalise(w)
+}
+
+/// `line[i0 + n] += f g[n]` for each run `(i0, g)` of x weights (contiguous, so the loop
+/// vectorises).
+#[inline(always)]
+fn add_runs(line: &mut [f64], runs: &[(usize, &[f64])], f: f64) {
+    for &(i0, g) in runs {
+        for (d, gx) in line[i0..i0 + g.len()].iter_mut().zip(g) {
+            *d += gx * f;
+        }
+    }
 }
 
 /// The three normalised axis weights of one particle.
@@ -167,17 +192,16 @@ impl Depositor {
             .into_par_iter()
             .map(|k| {
                 let mut buf = vec![0.0; ncomp * plane];
+                let mut runs = Vec::new();
                 for &(p, gz) in &entries[count[k]..count[k + 1]] {
                     let s = &st[p as usize];
                     let v = &vals[p as usize * ncomp..(p as usize + 1) * ncomp];
+                    runs.clear();
+                    runs.extend(s.x.runs());
                     for (j, gy) in s.y.idx.iter().zip(&s.y.g) {
-                        let gyz = gy * gz;
                         let row = nx * *j as usize;
-                        for (i, gx) in s.x.idx.iter().zip(&s.x.g) {
-                            let wgt = gx * gyz;
-                            for (c, vc) in v.iter().enumerate() {
-                                buf[c * plane + row + *i as usize] += wgt * vc;
-                            }
+                        for (c, vc) in v.iter().enumerate() {
+                            add_runs(&mut buf[c * plane + row..c * plane + row + nx], &runs, gy * gz * vc);
                         }
                     }
                 }
@@ -196,13 +220,15 @@ impl Depositor {
     pub fn deposit_xy(&self, g: &CouplingGrid, st: &[Stencil], vals: &[f64], ncomp: usize) -> Vec<f64> {
         let (nx, plane) = (g.nx(), g.nx() * g.ny());
         let mut out = vec![0.0; ncomp * plane];
+        let mut runs = Vec::new();
         for (p, s) in st.iter().enumerate() {
             let v = &vals[p * ncomp..(p + 1) * ncomp];
+            runs.clear();
+            runs.extend(s.x.runs());
             for (j, gy) in s.y.idx.iter().zip(&s.y.g) {
-                for (i, gx) in s.x.idx.iter().zip(&s.x.g) {
-                    for (c, vc) in v.iter().enumerate() {
-                        out[c * plane + *i as usize + nx * *j as usize] += gx * gy * vc;
-                    }
+                let row = nx * *j as usize;
+                for (c, vc) in v.iter().enumerate() {
+                    add_runs(&mut out[c * plane + row..c * plane + row + nx], &runs, gy * vc);
                 }
             }
         }
