@@ -233,15 +233,16 @@ pub struct Dem {
     /// The solver's threads; a step runs inside it as one job (each hand-over from the caller's
     /// thread wakes the pool: tens of µs on a virtual machine).
     pool: std::sync::Arc<rayon::ThreadPool>,
-    /// Translational inertia (β + C_m) V_p (C_m only with added mass), rotational I_p, body
-    /// force (its z component).
-    mass: Vec<f64>,
+    /// Reciprocal translational inertia 1/((β + C_m) V_p) (C_m only with added mass), physical
+    /// mass β V_p, rotational inertia I_p and its reciprocal, body force (its z component).
+    inv_mass: Vec<f64>,
     mass_phys: Vec<f64>,
     /// The diameter when all particles have one (the pair loops then need no diameters).
     uniform_d: Option<f64>,
     /// [`slip_mass`] of each particle.
     slip_mass: Vec<f64>,
     inertia: Vec<f64>,
+    inv_inertia: Vec<f64>,
     body: Vec<f64>,
     motion: Vec<Motion>,
     hstate: Vec<HydroState>,
@@ -324,13 +325,13 @@ fn first(a: Option<usize>, b: Option<usize>) -> Option<usize> {
 
 /// Accelerations of one particle under the total force and torque (zero when fixed).
 #[inline(always)]
-fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, body: f64, mass: f64, inertia: f64) -> Motion {
+fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, body: f64, inv_m: f64, inv_i: f64) -> Motion {
     if fixed {
         return Motion::default();
     }
     Motion {
-        acc: scale(add(force, [0.0, 0.0, body]), 1.0 / mass),
-        alpha: if rotation { scale(torque, 1.0 / inertia) } else { [0.0; 3] },
+        acc: scale(add(force, [0.0, 0.0, body]), inv_m),
+        alpha: if rotation { scale(torque, inv_i) } else { [0.0; 3] },
     }
 }
 
@@ -367,19 +368,21 @@ impl Speeds {
     }
 }
 
-/// Squared speed, and whether velocity and angular velocity are finite.
+/// Squared speed, and whether it and (with `rotation`) |ω|² are finite: false for a
+/// non-finite component, or one beyond ~1e154 (a blow-up either way).
 #[inline(always)]
-fn speed_check(v: &V3, w: &V3) -> (f64, bool) {
-    // x·0 is NaN exactly for a non-finite x
-    let finite = (v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0 + w[0] * 0.0 + w[1] * 0.0 + w[2] * 0.0) == 0.0;
-    (dot(*v, *v), finite)
+fn speed_check(v: &V3, w: &V3, rotation: bool) -> (f64, bool) {
+    let v2 = dot(*v, *v);
+    (v2, v2.is_finite() && (!rotation || dot(*w, *w).is_finite()))
 }
 
-/// The half kick of the Verlet scheme: `v += h a`, `ω += h α` (α is 0 without rotation).
+/// The half kick of the Verlet scheme: `v += h a`, and `ω += h α` with `rotation`.
 #[inline(always)]
-fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64) {
+fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64, rotation: bool) {
     *v = axpy(*v, h, m.acc);
-    *w = axpy(*w, h, m.alpha);
+    if rotation {
+        *w = axpy(*w, h, m.alpha);
+    }
 }
 
 /// `x` moved back into `[0, l)` (periodic); one shift for the steps of a drift.
@@ -446,7 +449,7 @@ impl Dem {
         let hydro = Hydro { model: m, re_tau: cfg.re_tau, g: cfg.g };
         let c_m = if m.added_mass { C_M } else { 0.0 };
         let mass_phys: Vec<f64> = (0..n).map(|i| particles.beta[i] * volume(particles.d[i])).collect();
-        let mass = (0..n).map(|i| (particles.beta[i] + c_m) * volume(particles.d[i])).collect();
+        let inv_mass = (0..n).map(|i| 1.0 / ((particles.beta[i] + c_m) * volume(particles.d[i]))).collect();
         let inertia: Vec<f64> =
             (0..n).map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5)).collect();
         let body =
@@ -473,10 +476,11 @@ impl Dem {
                 hydro: vec![HydroForce::default(); n],
             },
             pool: std::sync::Arc::new(pool),
-            mass,
+            inv_mass,
             mass_phys,
             uniform_d,
             slip_mass,
+            inv_inertia: inertia.iter().map(|m| 1.0 / m).collect(),
             inertia,
             body,
             motion: vec![Motion::default(); n],
@@ -890,17 +894,10 @@ impl Dem {
             turning: this.law.tangential || this.law.rolling_on,
         };
         this.nl.coloured(&this.pool, |s| {
-            let nl = &this.nl;
             let both = if slabs == 1 { &[s][..] } else { &[s, (s + 1) % slabs][..] };
             if s % 2 == 0 && !verlet {
                 for &sl in both {
-                    let mut speeds = Speeds::default();
-                    for k in nl.rows(sl) {
-                        let i = nl.order[k] as usize;
-                        speeds.add(i, this.update_velocity(i, update, hydro, &out));
-                    }
-                    // SAFETY: slab sl's entries: written by this task only
-                    unsafe { speeds.store(sl, &out) };
+                    this.velocity_slab(sl, update, hydro, &out);
                 }
             }
             if verlet {
@@ -913,22 +910,7 @@ impl Dem {
             }
             if s % 2 == 1 || slabs == 1 {
                 for &sl in both {
-                    let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
-                    for k in nl.rows(sl) {
-                        let i = nl.order[k] as usize;
-                        this.finish_particle(i, hydro, flags, &out, &mut sum);
-                        if verlet {
-                            // the closing half kick with the new accelerations
-                            speeds.add(i, this.kick(i, update.map(|dt| 0.5 * dt), &out));
-                        }
-                    }
-                    // SAFETY: slab sl's entries: written by this task only
-                    unsafe {
-                        *out.sums.at(sl) = sum;
-                        if verlet {
-                            speeds.store(sl, &out);
-                        }
-                    }
+                    this.finish_slab(sl, update.filter(|_| verlet), hydro, flags, &out);
                 }
             }
         });
@@ -940,6 +922,44 @@ impl Dem {
         (self.motion, self.hstate, self.n_contacts, self.mobility, self.scratch) =
             (motion, hstate, n_contacts, mobility, sc);
         summary
+    }
+
+    /// The closing phase of slab `sl` ([`Dem::close_step`]): [`Dem::finish_particle`] for each
+    /// of its particles, with `kick` = Δt the closing half kick of the Verlet scheme; stores
+    /// the slab's sums (and, with Verlet, its speeds). Not inlined, so that the compiler sees
+    /// `self` unchanged across the loop and keeps its fields in registers.
+    #[inline(never)]
+    fn finish_slab(&self, sl: usize, kick: Option<f64>, hydro: &[HydroForce], flags: Flags, out: &CloseOut) {
+        let verlet = self.cfg.scheme == Scheme::Verlet;
+        let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
+        let half = kick.map(|dt| 0.5 * dt);
+        for &i in &self.nl.order[self.nl.rows(sl)] {
+            let i = i as usize;
+            self.finish_particle(i, hydro, flags, out, &mut sum);
+            if verlet {
+                // the closing half kick with the new accelerations
+                speeds.add(i, self.kick(i, half, out));
+            }
+        }
+        // SAFETY: slab sl's entries: written by this task only
+        unsafe {
+            *out.sums.at(sl) = sum;
+            if verlet {
+                speeds.store(sl, out);
+            }
+        }
+    }
+
+    /// The velocity updates of slab `sl` (phase 0 of the impulse scheme, [`Dem::close_step`])
+    /// and its speeds; not inlined, as [`Dem::finish_slab`].
+    #[inline(never)]
+    fn velocity_slab(&self, sl: usize, dt: Option<f64>, hydro: &[HydroForce], out: &CloseOut) {
+        let mut speeds = Speeds::default();
+        for &i in &self.nl.order[self.nl.rows(sl)] {
+            speeds.add(i as usize, self.update_velocity(i as usize, dt, hydro, out));
+        }
+        // SAFETY: slab sl's entries: written by this task only
+        unsafe { speeds.store(sl, out) };
     }
 
     /// The velocity update of particle `i` over a step `dt` (in place: the impulses are in),
@@ -963,7 +983,7 @@ impl Dem {
             ang = axpy(ang, 0.5 * dt, add(hs.th, h.torque));
         }
         let v_old = *v;
-        *v = axpy(v_old, 1.0 / self.mass[i], imp);
+        *v = axpy(v_old, self.inv_mass[i], imp);
         if hydro_on {
             let h = &hydro[i];
             let mut fbi = scale(add(hs.ffb, h.feedback), 0.5 * dt);
@@ -973,9 +993,9 @@ impl Dem {
             hs.fb_impulse = add(hs.fb_impulse, fbi);
         }
         if m.rotation {
-            *w = axpy(*w, 1.0 / self.inertia[i], ang);
+            *w = axpy(*w, self.inv_inertia[i], ang);
         }
-        speed_check(v, w)
+        speed_check(v, w, self.cfg.model.rotation)
     }
 
     /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` (nothing
@@ -988,9 +1008,9 @@ impl Dem {
         // SAFETY: particle i of a slab this task finishes (phase 1)
         let (v, w, m) = unsafe { (out.v.at(i), out.w.at(i), *out.motion.at(i)) };
         if let Some(h) = h {
-            half_kick(v, w, &m, h);
+            half_kick(v, w, &m, h, self.cfg.model.rotation);
         }
-        speed_check(v, w)
+        speed_check(v, w, self.cfg.model.rotation)
     }
 
     /// Stores the end-of-step forces of particle `i`, its a, α and slip mobility, clears its
@@ -1010,7 +1030,7 @@ impl Dem {
         };
         let fixed = self.p.fixed[i];
         unsafe {
-            *out.motion.at(i) = accelerations(f, t, fixed, rot, self.body[i], self.mass[i], self.inertia[i]);
+            *out.motion.at(i) = accelerations(f, t, fixed, rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
             *out.n_contacts.at(i) = c.n_contacts;
             *out.mobility.at(i) = slip_mobility(c.n_contacts, self.slip_mass[i]);
         }
@@ -1073,7 +1093,8 @@ impl Dem {
             let st = &mut self.hstate[i];
             (st.fh, st.th, st.ffb) = (h.force, h.torque, h.feedback);
             let (f, t) = (add(st.fc, h.force), add(st.tc, h.torque));
-            self.motion[i] = accelerations(f, t, self.p.fixed[i], rot, self.body[i], self.mass[i], self.inertia[i]);
+            self.motion[i] =
+                accelerations(f, t, self.p.fixed[i], rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
         }
     }
 
@@ -1122,32 +1143,50 @@ impl Dem {
             let (x, v, w) = (&mut self.p.x, &mut self.p.v, &mut self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
             self.pool.install(|| {
-                (x, xo, vp, wp, v, w)
+                (
+                    x.par_chunks_mut(CHUNK),
+                    xo.par_chunks_mut(CHUNK),
+                    vp.par_chunks_mut(CHUNK),
+                    wp.par_chunks_mut(CHUNK),
+                    v.par_chunks_mut(CHUNK),
+                    w.par_chunks_mut(CHUNK),
+                )
                     .into_par_iter()
                     .enumerate()
-                    .with_min_len(CHUNK)
-                    .map(|(i, (x, xo, vp, wp, v, w))| {
-                        if !verlet {
-                            *xo = *x; // the impulse pass's start of the step
+                    .map(|(c, (x, xo, vp, wp, v, w))| {
+                        // one chunk as a plain loop (a closure call per particle cost tens of
+                        // instructions), with the invariants in locals
+                        let (dom, dt, verlet, hydro_on, rotation, listed) =
+                            (dom, dt, verlet, hydro_on, rotation, listed);
+                        let mut res = (None, false);
+                        let parts = x.iter_mut().zip(xo.iter_mut()).zip(vp.iter_mut().zip(wp.iter_mut()));
+                        for (k, ((x, xo), (vp, wp))) in parts.enumerate() {
+                            let i = c * CHUNK + k;
+                            if !verlet {
+                                *xo = *x; // the impulse pass's start of the step
+                            }
+                            if fixed[i] {
+                                (*vp, *wp) = ([0.0; 3], [0.0; 3]);
+                                continue;
+                            }
+                            let (v, w, m) = (&mut v[k], &mut w[k], &motion[i]);
+                            let mut xn = add(*x, axpy(scale(*v, dt), 0.5 * dt * dt, m.acc));
+                            (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
+                            *x = xn;
+                            if hydro_on {
+                                *vp = axpy(*v, dt, m.acc);
+                                *wp = if rotation { axpy(*w, dt, m.alpha) } else { [0.0; 3] };
+                            }
+                            if verlet {
+                                half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
+                            }
+                            let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
+                            if !inside && res.0.is_none() {
+                                res.0 = Some(i);
+                            }
+                            res.1 |= !listed || nl.displaced(i, xn, &dom);
                         }
-                        if fixed[i] {
-                            *vp = [0.0; 3];
-                            *wp = [0.0; 3];
-                            return (None, false);
-                        }
-                        let a = motion[i].acc;
-                        let mut xn = add(*x, axpy(scale(*v, dt), 0.5 * dt * dt, a));
-                        (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
-                        *x = xn;
-                        if hydro_on {
-                            *vp = axpy(*v, dt, a);
-                            *wp = if rotation { axpy(*w, dt, motion[i].alpha) } else { [0.0; 3] };
-                        }
-                        if verlet {
-                            half_kick(v, w, &motion[i], 0.5 * dt); // x_{n+1} = x_n + Δt v_{n+½}
-                        }
-                        let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
-                        ((!inside).then_some(i), !listed || nl.displaced(i, xn, &dom))
+                        res
                     })
                     .reduce(|| (None, false), |a, b| (first(a.0, b.0), a.1 || b.1))
             })
