@@ -401,9 +401,21 @@ fn wrap(x: f64, l: f64) -> f64 {
 
 impl Dem {
     /// A solver for `particles` under `cfg`; checks the particles against the domain.
-    pub fn new(cfg: Config, particles: Particles) -> Result<Self, DemError> {
+    /// Positions are moved into the periodic box `[0, l_x) × [0, l_y)` (the pair passes rely
+    /// on it, see [`NeighborList::interior`]); the particle arrays must have one length.
+    pub fn new(cfg: Config, mut particles: Particles) -> Result<Self, DemError> {
         let n = particles.len();
         let dom = cfg.domain;
+        let p = &particles;
+        let lens = [p.v.len(), p.omega.len(), p.d.len(), p.beta.len(), p.fixed.len()];
+        if lens.iter().any(|&l| l != n) {
+            return Err(DemError::Data(format!(
+                "particle arrays of unequal length: x {n}, v, omega, d, beta, fixed {lens:?}"
+            )));
+        }
+        for x in &mut particles.x {
+            (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
+        }
         for i in 0..n {
             let (x, d) = (particles.x[i], particles.d[i]);
             if !(d.is_finite() && d > 0.0) {
@@ -867,6 +879,19 @@ impl Dem {
             std::mem::take(&mut self.scratch),
         );
         let slabs = self.nl.slabs;
+        // the passes below index these by particle without bounds checks (`Shared::at`)
+        let n = self.p.len();
+        let per_particle = [
+            self.p.v.len(),
+            self.p.omega.len(),
+            hstate.len(),
+            sc.contacts.len(),
+            sc.turns.len(),
+            motion.len(),
+            n_contacts.len(),
+            mobility.len(),
+        ];
+        assert!(self.nl.built_for(n) && per_particle.iter().all(|&l| l == n), "particle arrays of {n} particles");
         sc.slab_v2.resize(slabs, 0.0);
         sc.slab_bad.resize(slabs, None);
         sc.slab_sums.resize(slabs, ForceSummary::default());
@@ -1381,6 +1406,10 @@ impl Dem {
         let x_ref: Option<Vec<V3>> =
             (listed == Some(1)).then(|| (0..n).map(|k| [f((k == 0) as usize), f(0), f(0)]).collect());
         self.p = p;
+        let dom = self.cfg.domain;
+        for x in &mut self.p.x {
+            (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
+        }
         self.primed = primed;
         self.mobility = self.n_contacts.iter().zip(&self.slip_mass).map(|(&n, &m_t)| slip_mobility(n, m_t)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
@@ -1435,5 +1464,35 @@ mod tests {
             b.step(dt, &FluidSource::None).expect("box step");
         }
         assert!(a.stats.contacts > 0 && state_bits(&a) == state_bits(&b), "restart differs");
+    }
+
+    /// Positions outside the periodic box are moved into it (the pair passes' image shortcut
+    /// relies on it): a particle given at x < 0 still meets one approaching it across the
+    /// periodic face, in both schemes; particle arrays of unequal length are an error.
+    #[test]
+    fn positions_are_wrapped_into_the_box_and_arrays_checked() {
+        for scheme in ["impulse", "verlet"] {
+            let mut p = crate::verify::dry_params(0.3, 0.0);
+            p.time.scheme = scheme.into();
+            let cfg = p.validate().expect("valid box");
+            let (d, l) = (cfg.d_p, cfg.domain.lx);
+            // the largest listed pair distance (`NeighborList::interior`)
+            let reach = d + 2.0 * cfg.skin * cfg.d_p;
+            let mut parts = Particles::default();
+            // 1.1 d apart across the face: the first (the row's owner) 0.5 d farther than `reach`
+            // from it, the second given at x < 0 (a missed contact would overlap by 0.5 d)
+            parts.push([l - reach - 0.5 * d, 0.5 * l, 0.5 * l], d, cfg.beta, false);
+            parts.push([0.6 * d - reach, 0.5 * l, 0.5 * l], d, cfg.beta, true);
+            parts.v[0] = [1.0, 0.0, 0.0];
+            let mut dem = Dem::new(cfg.clone(), parts.clone()).expect("box");
+            assert_eq!(dem.p.x[1][0], (0.6 * d - reach) + l);
+            let dt = dem.cfg.dt;
+            while dem.time < 0.2 * d {
+                dem.step(dt, &FluidSource::None).expect("step");
+            }
+            assert!(dem.p.v[0][0] < -0.2, "{scheme}: no rebound, v = {:?}", dem.p.v[0]);
+            parts.v.pop();
+            assert!(matches!(Dem::new(cfg, parts), Err(DemError::Data(_))));
+        }
     }
 }

@@ -61,8 +61,8 @@ pub fn energy_rows(n: usize, scheme: &str, ns: &[f64]) -> Vec<Row> {
     let name = if scheme == "impulse" { format!("energy_n{n}") } else { format!("energy_{scheme}_n{n}") };
     let mut rows = Vec::new();
     for (s, (drift, coll)) in ns.iter().zip(&res) {
-        // 1e-6 relative per collision: an order above the measured 1e-7 (both schemes) at 10
-        // steps; the drift falls at second order or faster to a round-off floor of ~2e-9
+        // 1e-6 relative per collision: 4× the measured 2.5e-7 (impulse) and 11× the 9.2e-8
+        // (Verlet) at 10 steps; the drift falls at fourth order to a round-off floor of ~1e-9
         // (VERIFICATION.md)
         rows.push(Row::new(format!("{name}_steps{s}"), "|dE|/E per collision", drift / coll, 0.0, 1e-6));
     }
