@@ -36,3 +36,30 @@ fn beds_form_stably_at_the_restitution_extremes() {
         assert!(height < 12.0, "e_n = {e}: bed height {height} d_p");
     }
 }
+
+/// The velocity-Verlet scheme at the same extremes: a bed formed as above (in fluid, with the
+/// default scheme) then run dry — collisions and body force, every dashpot explicit — for
+/// 2 000 steps at the largest admitted step must stay a bed: no run-time error, its top within
+/// 0.2 d_p of where it was.
+#[test]
+fn a_bed_stays_stable_under_the_verlet_scheme_at_the_restitution_extremes() {
+    use particle_proc::solver::{Dem, FluidSource};
+    for e in [1e-4, 0.01, 1.0] {
+        let mut p = ParticleParams::default();
+        let d = p.physics.d_p;
+        (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
+        p.collision.e_n = e;
+        let (parts, _) = generate(&p.validate().expect("valid")).unwrap_or_else(|err| panic!("e_n = {e}: {err}"));
+        let top = |x: &[[f64; 3]]| x.iter().map(|x| x[2]).fold(0.0, f64::max);
+        let top0 = top(&parts.x);
+        (p.model.preset, p.model.coupling, p.time.scheme) = ("dry".into(), "dry".into(), "verlet".into());
+        let mut dem = Dem::new(p.validate().expect("valid dry Verlet"), parts).expect("bed");
+        let dt = dem.cfg.dt;
+        for s in 0..2000 {
+            dem.step(dt, &FluidSource::None).unwrap_or_else(|err| panic!("e_n = {e}, step {s}: {err}"));
+        }
+        let top1 = top(&dem.p.x);
+        eprintln!("e_n = {e}: top {:.3} → {:.3} d_p", top0 / d, top1 / d);
+        assert!((top1 - top0).abs() < 0.2 * d, "e_n = {e}: top moved from {top0} to {top1}");
+    }
+}
