@@ -75,8 +75,8 @@ fn periodic_axis(c: &[f64], w: &[f64], l: f64, x: f64, sigma: f64, rc: f64) -> A
         let (lo, hi) = (xi - rc - m as f64 * l, xi + rc - m as f64 * l);
         let a = c.partition_point(|v| v - c0 < lo);
         let b = c.partition_point(|v| v - c0 <= hi);
-        for i in a..b {
-            let d = c[i] - c0 + m as f64 * l - xi;
+        for (i, ci) in c.iter().enumerate().take(b).skip(a) {
+            let d = ci - c0 + m as f64 * l - xi;
             acc.push((i as u32, (-0.5 * d * d / (sigma * sigma)).exp()));
         }
     }
@@ -99,10 +99,10 @@ fn wall_axis(c: &[f64], w: &[f64], z: f64, sigma: f64, rc: f64) -> AxisWeights {
     let a = c.partition_point(|v| *v < z - rc);
     let b = c.partition_point(|v| *v <= z + rc);
     let mut out = AxisWeights::default();
-    for i in a..b {
+    for (i, ci) in c.iter().enumerate().take(b).skip(a) {
         let mut g = 0.0;
         for s in [z, 2.0 * z0 - z, 2.0 * z1 - z] {
-            let d = c[i] - s;
+            let d = ci - s;
             if d.abs() <= rc {
                 g += (-0.5 * d * d / (sigma * sigma)).exp();
             }
@@ -250,10 +250,10 @@ pub struct TwoStep {
 
 fn gather_rows(n: usize, w: &[f64], stencil_at: impl Fn(usize) -> AxisWeights) -> Vec<Vec<(u32, f64)>> {
     let mut rows = vec![Vec::new(); n];
-    for b in 0..n {
+    for (b, wb) in w.iter().enumerate().take(n) {
         let s = stencil_at(b);
         for (a, g) in s.idx.iter().zip(&s.g) {
-            rows[*a as usize].push((b as u32, g * w[b]));
+            rows[*a as usize].push((b as u32, g * wb));
         }
     }
     rows
