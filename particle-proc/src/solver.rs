@@ -219,6 +219,10 @@ struct ForceSummary {
 
 pub struct Dem {
     pub cfg: Config,
+    /// The particles. A caller that changes them between steps must keep the arrays' lengths
+    /// and x, y within `[0, l_x) × [0, l_y)` (as [`Dem::new`] leaves them: the pair passes'
+    /// image shortcut relies on it) and call [`Dem::prime`] after changing positions or
+    /// velocities.
     pub p: Particles,
     law: ContactLaw,
     hydro: Hydro,
