@@ -119,8 +119,8 @@ fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Spl
         hydro: t.hydro.as_secs_f64(),
         integrate: t.integrate.as_secs_f64(),
         deposition,
-        touching: dem.stats.contacts as f64 / dem.p.n_mobile() as f64,
-        pairs: dem.neighbor_pairs() as f64 / dem.p.n_mobile() as f64,
+        touching: dem.stats.contacts as f64 / dem.particles().n_mobile() as f64,
+        pairs: dem.neighbor_pairs() as f64 / dem.particles().n_mobile() as f64,
     }
 }
 
@@ -136,7 +136,7 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
         dem.step(1e-4, &FluidSource::None).expect("anchor step");
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-    split_of(&dem, wall, cpu, (dem.p.len() * steps) as f64, 0.0)
+    split_of(&dem, wall, cpu, (dem.particles().len() * steps) as f64, 0.0)
 }
 
 fn bed_params(threads: usize, n: usize) -> ParticleParams {
@@ -159,7 +159,7 @@ fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: &str) -
         dem.step(dt, &FluidSource::None).expect("bed step");
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-    split_of(&dem, wall, cpu, (dem.p.n_mobile() * steps) as f64, 0.0)
+    split_of(&dem, wall, cpu, (dem.particles().n_mobile() * steps) as f64, 0.0)
 }
 
 fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, two_step: bool) -> Split {
@@ -186,7 +186,13 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
     // deposition inside advance (φ for the bed surface) is counted in the remainder
-    let mut s = split_of(role.dem(), wall, cpu, (role.dem().p.n_mobile() * couplings * substeps as usize) as f64, dep);
+    let mut s = split_of(
+        role.dem(),
+        wall,
+        cpu,
+        (role.dem().particles().n_mobile() * couplings * substeps as usize) as f64,
+        dep,
+    );
     s.integrate = wall - s.neighbors - s.contacts - s.hydro - dep;
     s
 }

@@ -150,18 +150,20 @@ pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemErro
     let t_max = 50.0 * (c.domain.z1 - c.domain.z0) / w_s + 200.0 * c.derived().tau_p;
     let mut dem = Dem::new(c, std::mem::take(p))?;
     let dt = dem.cfg.dt;
-    let n_mobile = dem.p.n_mobile().max(1) as f64;
+    let n_mobile = dem.particles().n_mobile().max(1) as f64;
     let mut speed = f64::INFINITY;
     while dem.time < t_max && speed >= REST_RMS {
         for _ in 0..200 {
             dem.step(dt, &FluidSource::Quiescent)?;
         }
-        let v2: f64 =
-            (0..dem.p.len()).filter(|i| !dem.p.fixed[*i]).map(|i| crate::vec3::dot(dem.p.v[i], dem.p.v[i])).sum();
+        let v2: f64 = (0..dem.particles().len())
+            .filter(|i| !dem.particles().fixed[*i])
+            .map(|i| crate::vec3::dot(dem.particles().v[i], dem.particles().v[i]))
+            .sum();
         speed = (v2 / n_mobile).sqrt() / w_s;
     }
     let report = SettleReport { steps: dem.steps, time: dem.time, final_speed: speed };
-    *p = std::mem::take(&mut dem.p);
+    *p = dem.into_particles();
     for (v, w) in p.v.iter_mut().zip(p.omega.iter_mut()) {
         *v = [0.0; 3];
         *w = [0.0; 3];

@@ -84,18 +84,18 @@ impl ParticleRole {
 
     /// Positions `[x0, y0, z0, x1, …]`.
     pub fn positions(&self) -> Vec<f64> {
-        self.dem.p.x.iter().flatten().copied().collect()
+        self.dem.particles().x.iter().flatten().copied().collect()
     }
     pub fn velocities(&self) -> Vec<f64> {
-        self.dem.p.v.iter().flatten().copied().collect()
+        self.dem.particles().v.iter().flatten().copied().collect()
     }
     pub fn angular_velocities(&self) -> Vec<f64> {
-        self.dem.p.omega.iter().flatten().copied().collect()
+        self.dem.particles().omega.iter().flatten().copied().collect()
     }
 
     fn stencils(&self) -> Vec<Stencil> {
         let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
-        let x = &self.dem.p.x;
+        let x = &self.dem.particles().x;
         self.dem.install(|| x.par_iter().with_min_len(64).map(|p| dep.stencil(g, *p)).collect())
     }
 
@@ -103,7 +103,7 @@ impl ParticleRole {
     fn deposit(&self, vals: &[f64], ncomp: usize, out: &mut [f64]) {
         let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         match &self.two_step {
-            Some(ts) => self.dem.install(|| ts.deposit(g, dep, &self.dem.p.x, vals, ncomp, out)),
+            Some(ts) => self.dem.install(|| ts.deposit(g, dep, &self.dem.particles().x, vals, ncomp, out)),
             None => {
                 let st = self.stencils();
                 self.dem.install(|| dep.deposit(g, &st, vals, ncomp, out));
@@ -115,7 +115,7 @@ impl ParticleRole {
         if self.phi_valid || self.grid.is_none() {
             return;
         }
-        let vals: Vec<f64> = self.dem.p.d.iter().map(|d| volume(*d)).collect();
+        let vals: Vec<f64> = self.dem.particles().d.iter().map(|d| volume(*d)).collect();
         let mut phi = vec![0.0; self.grid.as_ref().unwrap().n_nodes()];
         self.deposit(&vals, 1, &mut phi);
         self.phi = phi;
@@ -127,7 +127,7 @@ impl ParticleRole {
         self.grid.as_ref()?;
         self.update_phi();
         let st = self.stencils();
-        let p = &self.dem.p;
+        let p = self.dem.particles();
         let vals: Vec<f64> = (0..p.len()).flat_map(|i| p.v[i].map(|c| c * volume(p.d[i]))).collect();
         let (g, dep) = (self.grid.as_ref().unwrap(), self.depositor.as_ref().unwrap());
         let q = dep.deposit_xy(g, &st, &vals, 3);
@@ -265,7 +265,7 @@ impl CoupledSolver for ParticleRole {
             .map_err(|e| e.into_solver(step))?;
         self.feedback = self.dem.take_feedback(dt);
         self.phi_valid = false;
-        let mobile = self.dem.p.n_mobile() as f64;
+        let mobile = self.dem.particles().n_mobile() as f64;
         Ok(Diagnostics([
             contacts,
             max_ov,
@@ -296,7 +296,7 @@ impl CoupledSolver for ParticleRole {
         }
         // φ and f_pf in one pass: they are adjacent in bit order, so their 4 components are
         // contiguous in the payload
-        let p = &self.dem.p;
+        let p = self.dem.particles();
         let vals: Vec<f64> = (0..p.len())
             .flat_map(|i| [volume(p.d[i]), -self.feedback[i][0], -self.feedback[i][1], -self.feedback[i][2]])
             .collect();
@@ -321,7 +321,7 @@ impl CoupledSolver for ParticleRole {
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SolverError> {
         let rest = self.dem.restore_bytes(bytes).map_err(|e| serr("checkpoint", bytes.len() as f64, e.to_string()))?;
-        let n = self.dem.p.len();
+        let n = self.dem.particles().len();
         if rest.len() != n * 24 {
             return Err(serr(
                 "checkpoint",
@@ -337,11 +337,11 @@ impl CoupledSolver for ParticleRole {
 
     /// `particle/state`: x, y, z, v, ω as nine arrays over the particles (STATE_LAYOUT).
     fn state_len(&self) -> usize {
-        9 * self.dem.p.len()
+        9 * self.dem.particles().len()
     }
 
     fn write_state(&self, out: &mut [f64]) {
-        let p = &self.dem.p;
+        let p = self.dem.particles();
         let n = p.len();
         for (block, field) in [&p.x, &p.v, &p.omega].into_iter().enumerate() {
             for (i, a) in field.iter().enumerate() {

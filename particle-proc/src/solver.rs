@@ -219,11 +219,10 @@ struct ForceSummary {
 
 pub struct Dem {
     pub cfg: Config,
-    /// The particles. A caller that changes them between steps must keep the arrays' lengths
-    /// and x, y within `[0, l_x) × [0, l_y)` (as [`Dem::new`] leaves them: the pair passes'
-    /// image shortcut relies on it) and call [`Dem::prime`] after changing positions or
-    /// velocities.
-    pub p: Particles,
+    /// The particles, readable through [`Dem::particles`]: only the solver changes them, so
+    /// that their arrays keep one length and x, y stay in `[0, l_x) × [0, l_y)` (the pair
+    /// passes rely on both).
+    p: Particles,
     law: ContactLaw,
     hydro: Hydro,
     nl: NeighborList,
@@ -517,6 +516,16 @@ impl Dem {
             p: particles,
             cfg,
         })
+    }
+
+    /// The particles at the current time.
+    pub fn particles(&self) -> &Particles {
+        &self.p
+    }
+
+    /// The particles, giving up the solver.
+    pub fn into_particles(self) -> Particles {
+        self.p
     }
 
     /// Pairs in the neighbour list (each once).

@@ -58,7 +58,7 @@ fn a_bed_stays_stable_under_the_verlet_scheme_at_the_restitution_extremes() {
         for s in 0..2000 {
             dem.step(dt, &FluidSource::None).unwrap_or_else(|err| panic!("e_n = {e}, step {s}: {err}"));
         }
-        let top1 = top(&dem.p.x);
+        let top1 = top(&dem.particles().x);
         eprintln!("e_n = {e}: top {:.3} → {:.3} d_p", top0 / d, top1 / d);
         assert!((top1 - top0).abs() < 0.2 * d, "e_n = {e}: top moved from {top0} to {top1}");
     }

@@ -30,7 +30,7 @@ fn unequal_impact(e: f64, ratio: f64, steps: f64) -> f64 {
     let mut touched = false;
     for _ in 0..(40.0 * steps) as usize {
         dem.step(dt, &FluidSource::None).expect("impact step");
-        let apart = dem.p.x[1][0] - dem.p.x[0][0] > reach;
+        let apart = dem.particles().x[1][0] - dem.particles().x[0][0] > reach;
         if !apart {
             touched = true;
         } else if touched {
@@ -38,7 +38,7 @@ fn unequal_impact(e: f64, ratio: f64, steps: f64) -> f64 {
         }
     }
     assert!(touched, "no contact");
-    (dem.p.v[1][0] - dem.p.v[0][0]) / 2.0
+    (dem.particles().v[1][0] - dem.particles().v[0][0]) / 2.0
 }
 
 #[test]

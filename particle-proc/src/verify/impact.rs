@@ -48,7 +48,11 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -
     }
     let mut dem = Dem::new(cfg, parts).expect("impact set-up");
     let overlap = |dem: &Dem| {
-        if wall { 0.5 * d - (dem.p.x[0][2] - dem.cfg.domain.z0) } else { d - (dem.p.x[1][0] - dem.p.x[0][0]) }
+        if wall {
+            0.5 * d - (dem.particles().x[0][2] - dem.cfg.domain.z0)
+        } else {
+            d - (dem.particles().x[1][0] - dem.particles().x[0][0])
+        }
     };
     let (mut t_in, mut t_out) = (None, None);
     let mut prev = overlap(&dem);
@@ -66,7 +70,7 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -
         }
         prev = now;
     }
-    let rel_out = if wall { dem.p.v[0][2] } else { dem.p.v[1][0] - dem.p.v[0][0] };
+    let rel_out = if wall { dem.particles().v[0][2] } else { dem.particles().v[1][0] - dem.particles().v[0][0] };
     let rel_in = if wall { v0 } else { 2.0 * v0 };
     let (t_in, t_out) = (t_in.unwrap_or(f64::NAN), t_out.unwrap_or(f64::NAN));
     (rel_out / rel_in, (t_out - t_in) / tc)
@@ -178,15 +182,15 @@ pub fn oblique_impact(tan_in: f64, e: f64, mu: f64, steps: f64) -> (f64, f64, f6
     let mut touched = false;
     for _ in 0..(20.0 * steps) as usize {
         dem.step(dt, &FluidSource::None).expect("oblique step");
-        let gap = dem.p.x[0][2] - dem.cfg.domain.z0 - 0.5 * d;
+        let gap = dem.particles().x[0][2] - dem.cfg.domain.z0 - 0.5 * d;
         if gap < 0.0 {
             touched = true;
         } else if touched {
             break;
         }
     }
-    let v = dem.p.v[0];
-    let w = dem.p.omega[0];
+    let v = dem.particles().v[0];
+    let w = dem.particles().omega[0];
     // ω_y > 0 for a sphere sliding in +x on a floor below it
     (v[0] / vt, w[1] * 0.5 * d / vt, v[0] / v[2])
 }

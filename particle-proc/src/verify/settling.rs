@@ -74,7 +74,7 @@ fn settle(p: &ParticleParams, dt: f64, t_end: f64, height: f64) -> Vec<(f64, f64
     let n = (t_end / dt).round() as usize;
     for _ in 0..n {
         dem.step(dt, &FluidSource::Quiescent).expect("settling step");
-        out.push((dem.time, -dem.p.v[0][2]));
+        out.push((dem.time, -dem.particles().v[0][2]));
     }
     out
 }

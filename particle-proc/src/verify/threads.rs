@@ -103,7 +103,7 @@ pub fn dense_box(threads: usize, scheme: &str) -> Dem {
 
 /// The bits of positions, velocities and angular velocities.
 pub fn state_bits(dem: &Dem) -> Vec<u64> {
-    let p = &dem.p;
+    let p = dem.particles();
     p.x.iter().chain(&p.v).chain(&p.omega).flatten().map(|c| c.to_bits()).collect()
 }
 
