@@ -948,7 +948,7 @@ impl Dem {
             }
             if s % 2 == 1 || slabs == 1 {
                 for &sl in both {
-                    this.finish_slab(sl, update.filter(|_| verlet), hydro, flags, &out);
+                    this.finish_slab(sl, update, hydro, flags, &out);
                 }
             }
         });
@@ -963,7 +963,8 @@ impl Dem {
     }
 
     /// The closing phase of slab `sl` ([`Dem::close_step`]): [`Dem::finish_particle`] for each
-    /// of its particles, with `kick` = Δt the closing half kick of the Verlet scheme; stores
+    /// of its particles, and with the Verlet scheme the closing half kick of a step `kick`
+    /// (none when priming); stores
     /// the slab's sums (and, with Verlet, its speeds). Not inlined, so that the compiler sees
     /// `self` unchanged across the loop and keeps its fields in registers.
     #[inline(never)]
