@@ -81,6 +81,9 @@ struct Split {
     rate: f64,
     /// Particle-steps per CPU second.
     cpu_rate: f64,
+    /// Particle-steps per second of the fastest 100-step block (the anchor only): less
+    /// sensitive to other guests' load than the mean.
+    best_block: Option<f64>,
     neighbors: f64,
     contacts: f64,
     hydro: f64,
@@ -96,8 +99,9 @@ fn report(name: &str, threads: usize, s: &Split) {
     let total = s.neighbors + s.contacts + s.hydro + s.integrate + s.deposition;
     let pct = |v: f64| 100.0 * v / total;
     println!(
-        "| {name} | {threads} | {:.2} M | {:.2} M | {:.1} / {:.1} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
+        "| {name} | {threads} | {:.2} M | {} | {:.2} M | {:.1} / {:.1} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
         s.rate / 1e6,
+        s.best_block.map_or("–".to_string(), |b| format!("{:.2} M", b / 1e6)),
         s.cpu_rate / 1e6,
         s.touching,
         s.pairs,
@@ -114,6 +118,7 @@ fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Spl
     Split {
         rate: psteps / wall,
         cpu_rate: psteps / cpu,
+        best_block: None,
         neighbors: t.neighbors.as_secs_f64(),
         contacts: t.contacts.as_secs_f64(),
         hydro: t.hydro.as_secs_f64(),
@@ -131,12 +136,18 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
     }
     dem.timings = Default::default();
     let (t0, c0) = (Instant::now(), cpu_seconds());
-    let steps = 1000;
-    for _ in 0..steps {
-        dem.step(1e-4, &FluidSource::None).expect("anchor step");
+    let (steps, block) = (1000, 100);
+    let mut best = f64::INFINITY;
+    for _ in 0..steps / block {
+        let tb = Instant::now();
+        for _ in 0..block {
+            dem.step(1e-4, &FluidSource::None).expect("anchor step");
+        }
+        best = best.min(tb.elapsed().as_secs_f64());
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-    split_of(&dem, wall, cpu, (dem.particles().len() * steps) as f64, 0.0)
+    let n = dem.particles().len();
+    Split { best_block: Some((n * block) as f64 / best), ..split_of(&dem, wall, cpu, (n * steps) as f64, 0.0) }
 }
 
 fn bed_params(threads: usize, n: usize) -> ParticleParams {
@@ -203,9 +214,9 @@ fn main() {
     let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
     println!(
-        "| case | threads | particle-steps/s | per CPU-second | contacts / listed pairs per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
+        "| case | threads | particle-steps/s | best 100-step block | per CPU-second | contacts / listed pairs per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     // t1 / t2: only that thread count
     let thread_counts: Vec<usize> = match args.iter().find_map(|a| a.strip_prefix('t').and_then(|t| t.parse().ok())) {
         Some(t) => vec![t],

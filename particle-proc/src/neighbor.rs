@@ -43,6 +43,10 @@ pub struct NeighborList {
     /// build, plus half the skin for each side's motion since.
     reach_max: f64,
     pub builds: u64,
+    /// Upper bound on any particle's displacement since the build: the sum of the steps'
+    /// largest displacements ([`NeighborList::add_motion`]); unknown (∞) after a build at
+    /// other than the current positions.
+    moved: f64,
 }
 
 /// Cell offsets −1, 0, +1 around `c` among `nc` cells, unique (small boxes have < 3 cells).
@@ -135,6 +139,19 @@ impl NeighborList {
     pub fn displaced(&self, i: usize, x: V3, dom: &Domain) -> bool {
         let d = min_image(self.x_ref[i], x, dom.lx, dom.ly);
         4.0 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > self.skin * self.skin
+    }
+
+    /// Adds the largest displacement of a particle in one step to the bound on the motion
+    /// since the build (∞: unknown, as for a list built at other than the current positions).
+    pub fn add_motion(&mut self, step: f64) {
+        self.moved += step;
+    }
+
+    /// The motion bound, plus `ahead` for motion still to come, admits a particle displaced by
+    /// more than half the skin ([`NeighborList::displaced`]); false only when none can be (with a
+    /// margin of 10⁻³ of the skin for the rounding of the sums and positions, ≈ 10⁻¹⁵ each).
+    pub fn may_be_displaced(&self, ahead: f64) -> bool {
+        !(2.0 * (self.moved + ahead) < 0.999 * self.skin)
     }
 
     /// Every partner of a particle at `x` is in the same periodic image (farther than any
@@ -296,6 +313,7 @@ impl NeighborList {
             }
         }
         (self.slabs, self.slab_start, self.order) = (slabs, slab_start, order);
+        self.moved = 0.0;
         self.x_ref = x.to_vec();
         self.builds += 1;
     }

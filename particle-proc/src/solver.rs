@@ -257,6 +257,8 @@ pub struct Dem {
     v_pred: Vec<V3>,
     w_pred: Vec<V3>,
     primed: bool,
+    /// The largest displacement of a particle in the last drift (guesses the next one's).
+    last_move: f64,
     /// Largest speed of a mobile particle after the last velocity update.
     v_max: f64,
     /// The impulse pass records the force pass's candidates for speeds up to this factor times
@@ -506,6 +508,7 @@ impl Dem {
             v_pred: particles.v.clone(),
             w_pred: particles.omega.clone(),
             primed: false,
+            last_move: 0.0,
             v_max: 0.0,
             candidate_speed_factor: 2.0,
             time: 0.0,
@@ -1176,12 +1179,15 @@ impl Dem {
         // whether one moved far enough for a new neighbour list
         let hydro_on = self.cfg.model.hydrodynamic();
         let verlet = self.cfg.scheme == Scheme::Verlet;
-        let (left, moved) = {
+        let (left, displaced, step_move, checked) = {
             let (motion, fixed, nl) = (&self.motion, &self.p.fixed, &self.nl);
             let listed = nl.built_for(fixed.len());
+            // the exact displacement test only where the bound on the motion since the build
+            // (with this step's motion guessed from the last one's) does not rule it out
+            let check = listed && nl.may_be_displaced(1.5 * self.last_move);
             let (x, v, w) = (&mut self.p.x, &mut self.p.v, &mut self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
-            self.pool.install(|| {
+            let (left, displaced, step_move) = self.pool.install(|| {
                 (
                     x.par_chunks_mut(CHUNK),
                     xo.par_chunks_mut(CHUNK),
@@ -1195,9 +1201,8 @@ impl Dem {
                     .map(|(c, (x, xo, vp, wp, v, w))| {
                         // one chunk as a plain loop (a closure call per particle cost tens of
                         // instructions), with the invariants in locals
-                        let (dom, dt, verlet, hydro_on, rotation, listed) =
-                            (dom, dt, verlet, hydro_on, rotation, listed);
-                        let mut res = (None, false);
+                        let (dom, dt, verlet, hydro_on, rotation, check) = (dom, dt, verlet, hydro_on, rotation, check);
+                        let mut res = (None, false, 0.0f64);
                         let parts = x.iter_mut().zip(xo.iter_mut()).zip(vp.iter_mut().zip(wp.iter_mut()));
                         for (k, ((x, xo), (vp, wp))) in parts.enumerate() {
                             let i = c * CHUNK + k;
@@ -1209,7 +1214,9 @@ impl Dem {
                                 continue;
                             }
                             let (v, w, m) = (&mut v[k], &mut w[k], &motion[i]);
-                            let mut xn = add(*x, axpy(scale(*v, dt), 0.5 * dt * dt, m.acc));
+                            let dx = axpy(scale(*v, dt), 0.5 * dt * dt, m.acc);
+                            res.2 = res.2.max(dot(dx, dx));
+                            let mut xn = add(*x, dx);
                             (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
                             *x = xn;
                             if hydro_on {
@@ -1223,12 +1230,15 @@ impl Dem {
                             if !inside && res.0.is_none() {
                                 res.0 = Some(i);
                             }
-                            res.1 |= !listed || nl.displaced(i, xn, &dom);
+                            if check {
+                                res.1 |= nl.displaced(i, xn, &dom);
+                            }
                         }
                         res
                     })
-                    .reduce(|| (None, false), |a, b| (first(a.0, b.0), a.1 || b.1))
-            })
+                    .reduce(|| (None, false, 0.0), |a, b| (first(a.0, b.0), a.1 || b.1, a.2.max(b.2)))
+            });
+            (left, displaced, step_move, check)
         };
         if let Some(i) = left {
             let x = self.p.x[i];
@@ -1242,7 +1252,16 @@ impl Dem {
             });
         }
         let t0 = std::time::Instant::now();
-        // 2. neighbours
+        // 2. neighbours: rebuilt when a particle moved more than half the skin since the last
+        // build (tested above, or here when this step moved more than guessed)
+        self.last_move = step_move.sqrt();
+        self.nl.add_motion(self.last_move);
+        let moved = !self.nl.built_for(self.p.len())
+            || displaced
+            || (!checked && self.nl.may_be_displaced(0.0) && {
+                let (nl, p) = (&self.nl, &self.p);
+                self.pool.install(|| nl.needs_rebuild(p, &dom))
+            });
         if moved {
             let (nl, p) = (&mut self.nl, &self.p);
             self.pool.install(|| nl.build(&p.x, p, &dom));
@@ -1432,6 +1451,8 @@ impl Dem {
         if let Some(x_ref) = x_ref {
             let (nl, p, dom) = (&mut self.nl, &self.p, self.cfg.domain);
             self.pool.install(|| nl.build(&x_ref, p, &dom));
+            // the particles have moved from x_ref by an unknown amount: test each step
+            nl.add_motion(f64::INFINITY);
         }
         self.gaps = Vec::new();
         self.springs = Springs { dt: f64::NAN, ..Default::default() };
