@@ -151,7 +151,8 @@ impl NeighborList {
     /// more than half the skin ([`NeighborList::displaced`]); false only when none can be (with a
     /// margin of 10⁻³ of the skin for the rounding of the sums and positions, ≈ 10⁻¹⁵ each).
     pub fn may_be_displaced(&self, ahead: f64) -> bool {
-        !(2.0 * (self.moved + ahead) < 0.999 * self.skin)
+        let bound = 2.0 * (self.moved + ahead);
+        bound.is_nan() || bound >= 0.999 * self.skin
     }
 
     /// Every partner of a particle at `x` is in the same periodic image (farther than any
