@@ -251,7 +251,8 @@ pub struct Dem {
     hstate: Vec<HydroState>,
     /// Touching contacts of each particle at the end of the last step.
     n_contacts: Vec<u32>,
-    /// Slip mobility n_contacts / m_t of each particle (0 when fixed), see [`Body`].
+    /// Slip mobility n_contacts / m_t of each particle (0 when fixed), see [`Body`]; kept only
+    /// with tangential or rolling terms (their slip update alone reads it).
     mobility: Vec<f64>,
     x_old: Vec<V3>,
     v_pred: Vec<V3>,
@@ -977,10 +978,10 @@ impl Dem {
         let half = kick.map(|dt| 0.5 * dt);
         for &i in &self.nl.order[self.nl.rows(sl)] {
             let i = i as usize;
-            self.finish_particle(i, hydro, flags, out, &mut sum);
+            let m = self.finish_particle(i, hydro, flags, out, &mut sum);
             if verlet {
                 // the closing half kick with the new accelerations
-                speeds.add(i, self.kick(i, half, out));
+                speeds.add(i, self.kick(i, half, &m, out));
             }
         }
         // SAFETY: slab sl's entries: written by this task only
@@ -1040,25 +1041,34 @@ impl Dem {
         speed_check(v, w, self.cfg.model.rotation)
     }
 
-    /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` (nothing
-    /// with `h = None` or when fixed); its squared speed and whether it is finite.
+    /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` with its
+    /// accelerations `m` (nothing with `h = None` or when fixed); its squared speed and whether
+    /// it is finite.
     #[inline(always)]
-    fn kick(&self, i: usize, h: Option<f64>, out: &CloseOut) -> (f64, bool) {
+    fn kick(&self, i: usize, h: Option<f64>, m: &Motion, out: &CloseOut) -> (f64, bool) {
         if self.p.fixed[i] {
             return (0.0, true);
         }
         // SAFETY: particle i of a slab this task finishes (phase 1)
-        let (v, w, m) = unsafe { (out.v.at(i), out.w.at(i), *out.motion.at(i)) };
+        let (v, w) = unsafe { (out.v.at(i), out.w.at(i)) };
         if let Some(h) = h {
-            half_kick(v, w, &m, h, self.cfg.model.rotation);
+            half_kick(v, w, m, h, self.cfg.model.rotation);
         }
         speed_check(v, w, self.cfg.model.rotation)
     }
 
-    /// Stores the end-of-step forces of particle `i`, its a, α and slip mobility, clears its
-    /// contact sums for the next step, and adds its part of the step's sums to `sum`.
+    /// Stores the end-of-step forces of particle `i`, its a, α (also returned) and, with
+    /// tangential or rolling terms, its slip mobility; clears its contact sums for the next
+    /// step, and adds its part of the step's sums to `sum`.
     #[inline(always)]
-    fn finish_particle(&self, i: usize, hydro: &[HydroForce], f: Flags, out: &CloseOut, sum: &mut ForceSummary) {
+    fn finish_particle(
+        &self,
+        i: usize,
+        hydro: &[HydroForce],
+        f: Flags,
+        out: &CloseOut,
+        sum: &mut ForceSummary,
+    ) -> Motion {
         let Flags { rotation: rot, hydro: hydro_on, turning } = f;
         // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it
         let (c, tu, hs) = unsafe { (out.acc.at(i), out.turns.at(i), out.hstate.at(i)) };
@@ -1071,14 +1081,18 @@ impl Dem {
             (c.force, torque)
         };
         let fixed = self.p.fixed[i];
+        let m = accelerations(f, t, fixed, rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
         unsafe {
-            *out.motion.at(i) = accelerations(f, t, fixed, rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
+            *out.motion.at(i) = m;
             *out.n_contacts.at(i) = c.n_contacts;
-            *out.mobility.at(i) = slip_mobility(c.n_contacts, self.slip_mass[i]);
+            if turning {
+                *out.mobility.at(i) = slip_mobility(c.n_contacts, self.slip_mass[i]);
+            }
         }
         sum.add(i, c, hydro_on && h.torque_held, self.cfg.max_overlap);
         // cleared for the next step's sums
         *c = ContactSum::default();
+        m
     }
 
     fn rebuild_if_needed(&mut self) {
