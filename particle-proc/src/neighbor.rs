@@ -49,25 +49,30 @@ pub struct NeighborList {
     moved: f64,
 }
 
-/// Cell offsets −1, 0, +1 around `c` among `nc` cells, unique (small boxes have < 3 cells).
-fn around(nc: usize, c: usize, periodic: bool) -> impl Iterator<Item = usize> {
-    let mut v = [usize::MAX; 3];
-    let mut m = 0;
-    for o in -1isize..=1 {
-        let k = c as isize + o;
-        let k = if periodic {
-            k.rem_euclid(nc as isize) as usize
-        } else if k < 0 || k >= nc as isize {
-            continue;
-        } else {
-            k as usize
-        };
-        if !v[..m].contains(&k) {
-            v[m] = k;
-            m += 1;
-        }
-    }
-    v.into_iter().take(m)
+/// The cells −1, 0, +1 around each of `nc` cells along one axis, unique (small boxes have
+/// < 3 cells): entry `c` holds the cells and their count.
+fn around(nc: usize, periodic: bool) -> Vec<([usize; 3], usize)> {
+    (0..nc)
+        .map(|c| {
+            let mut v = [usize::MAX; 3];
+            let mut m = 0;
+            for o in -1isize..=1 {
+                let k = c as isize + o;
+                let k = if periodic {
+                    k.rem_euclid(nc as isize) as usize
+                } else if k < 0 || k >= nc as isize {
+                    continue;
+                } else {
+                    k as usize
+                };
+                if !v[..m].contains(&k) {
+                    v[m] = k;
+                    m += 1;
+                }
+            }
+            (v, m)
+        })
+        .collect()
 }
 
 /// The cells a particle of one cell scans in the build: member ranges, the first `own` in its
@@ -231,6 +236,7 @@ impl NeighborList {
             })
             .collect();
         let b = 1 - a;
+        let (around_b, around_z) = (around(nc[b], true), around(nc[2], false));
         let any_fixed = p.fixed.iter().any(|&f| f);
         // a particle more than two cells from both periodic faces scans cells of its own image
         // only (cell indices c ± 1 without wrap, separations below L/2): `min_image` would
@@ -255,8 +261,9 @@ impl NeighborList {
                         let (cb, cz) = (cell % nc[b], cell / nc[b]);
                         let mut st = Stencil::default();
                         for (la, own) in [(s, true)].into_iter().chain(next.map(|l| (l, false))) {
-                            for kz in around(nc[2], cz, false) {
-                                for kb in around(nc[b], cb, true) {
+                            let ((zs, nz), (bs, nb)) = (around_z[cz], around_b[cb]);
+                            for &kz in &zs[..nz] {
+                                for &kb in &bs[..nb] {
                                     let mut c = [0; 3];
                                     (c[a], c[b], c[2]) = (la, kb, kz);
                                     let c = idx(c);
