@@ -28,7 +28,7 @@ use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
 use crate::error::{DemError, StepError};
 use crate::hydro::{C_M, Hydro, HydroForce, Sample};
 use crate::neighbor::{NeighborList, min_image};
-use crate::params::{Config, Scheme, volume};
+use crate::params::{Config, Domain, Scheme, volume};
 use crate::particles::Particles;
 use crate::vec3::*;
 use rayon::prelude::*;
@@ -388,6 +388,81 @@ fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64, rotation: bool) {
     *v = axpy(*v, h, m.acc);
     if rotation {
         *w = axpy(*w, h, m.alpha);
+    }
+}
+
+/// One chunk of particles (`first..first + x.len()`) of the drift in [`Dem::step`].
+struct DriftChunk<'a> {
+    first: usize,
+    x: &'a mut [V3],
+    x_old: &'a mut [V3],
+    v_pred: &'a mut [V3],
+    w_pred: &'a mut [V3],
+    v: &'a mut [V3],
+    w: &'a mut [V3],
+}
+
+/// What the drift reads besides its chunk; `check`: test the displacement since the list's
+/// build.
+struct DriftContext<'a> {
+    motion: &'a [Motion],
+    fixed: &'a [bool],
+    nl: &'a NeighborList,
+    dom: Domain,
+    dt: f64,
+    rotation: bool,
+    check: bool,
+}
+
+impl DriftChunk<'_> {
+    /// `x_{n+1} = x_n + Δt v_n + ½Δt² a_n` (wrapped into the box), the start-of-step positions
+    /// of the impulse scheme (`!VERLET`), the predictors v*, ω* of the hydrodynamic terms
+    /// (`HYDRO`) and the opening half kick of the Verlet scheme. Returns the first particle
+    /// outside the domain or not finite, whether one moved more than half the skin since the
+    /// build (when checked) and the largest squared displacement.
+    fn drift<const VERLET: bool, const HYDRO: bool>(self, cx: &DriftContext<'_>) -> (Option<usize>, bool, f64) {
+        // a plain loop with the invariants in locals (a closure call per particle cost tens of
+        // instructions)
+        let (dom, dt, rotation, check) = (cx.dom, cx.dt, cx.rotation, cx.check);
+        let n = self.x.len();
+        let (fixed, motion) = (&cx.fixed[self.first..self.first + n], &cx.motion[self.first..self.first + n]);
+        // one length for the loop below (no bounds checks in it)
+        assert!(self.v.len() == n && self.w.len() == n);
+        assert!((VERLET || self.x_old.len() == n) && (!HYDRO || (self.v_pred.len() == n && self.w_pred.len() == n)));
+        let mut res = (None, false, 0.0f64);
+        for (k, x) in self.x.iter_mut().enumerate() {
+            let i = self.first + k;
+            if !VERLET {
+                self.x_old[k] = *x; // the impulse pass's start of the step
+            }
+            if fixed[k] {
+                if HYDRO {
+                    (self.v_pred[k], self.w_pred[k]) = ([0.0; 3], [0.0; 3]);
+                }
+                continue;
+            }
+            let (v, w, m) = (&mut self.v[k], &mut self.w[k], &motion[k]);
+            let dx = axpy(scale(*v, dt), 0.5 * dt * dt, m.acc);
+            res.2 = res.2.max(dot(dx, dx));
+            let mut xn = add(*x, dx);
+            (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
+            *x = xn;
+            if HYDRO {
+                self.v_pred[k] = axpy(*v, dt, m.acc);
+                self.w_pred[k] = if rotation { axpy(*w, dt, m.alpha) } else { [0.0; 3] };
+            }
+            if VERLET {
+                half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
+            }
+            let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
+            if !inside && res.0.is_none() {
+                res.0 = Some(i);
+            }
+            if check {
+                res.1 |= cx.nl.displaced(i, xn, &dom);
+            }
+        }
+        res
     }
 }
 
@@ -1212,43 +1287,15 @@ impl Dem {
                 )
                     .into_par_iter()
                     .enumerate()
-                    .map(|(c, (x, xo, vp, wp, v, w))| {
-                        // one chunk as a plain loop (a closure call per particle cost tens of
-                        // instructions), with the invariants in locals
-                        let (dom, dt, verlet, hydro_on, rotation, check) = (dom, dt, verlet, hydro_on, rotation, check);
-                        let mut res = (None, false, 0.0f64);
-                        let parts = x.iter_mut().zip(xo.iter_mut()).zip(vp.iter_mut().zip(wp.iter_mut()));
-                        for (k, ((x, xo), (vp, wp))) in parts.enumerate() {
-                            let i = c * CHUNK + k;
-                            if !verlet {
-                                *xo = *x; // the impulse pass's start of the step
-                            }
-                            if fixed[i] {
-                                (*vp, *wp) = ([0.0; 3], [0.0; 3]);
-                                continue;
-                            }
-                            let (v, w, m) = (&mut v[k], &mut w[k], &motion[i]);
-                            let dx = axpy(scale(*v, dt), 0.5 * dt * dt, m.acc);
-                            res.2 = res.2.max(dot(dx, dx));
-                            let mut xn = add(*x, dx);
-                            (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
-                            *x = xn;
-                            if hydro_on {
-                                *vp = axpy(*v, dt, m.acc);
-                                *wp = if rotation { axpy(*w, dt, m.alpha) } else { [0.0; 3] };
-                            }
-                            if verlet {
-                                half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
-                            }
-                            let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
-                            if !inside && res.0.is_none() {
-                                res.0 = Some(i);
-                            }
-                            if check {
-                                res.1 |= nl.displaced(i, xn, &dom);
-                            }
+                    .map(|(c, (x, x_old, v_pred, w_pred, v, w))| {
+                        let ch = DriftChunk { first: c * CHUNK, x, x_old, v_pred, w_pred, v, w };
+                        let ctx = DriftContext { motion, fixed, nl, dom, dt, rotation, check };
+                        match (verlet, hydro_on) {
+                            (true, true) => ch.drift::<true, true>(&ctx),
+                            (true, false) => ch.drift::<true, false>(&ctx),
+                            (false, true) => ch.drift::<false, true>(&ctx),
+                            (false, false) => ch.drift::<false, false>(&ctx),
                         }
-                        res
                     })
                     .reduce(|| (None, false, 0.0), |a, b| (first(a.0, b.0), a.1 || b.1, a.2.max(b.2)))
             });
