@@ -1046,15 +1046,31 @@ impl Dem {
     /// (none when priming); stores
     /// the slab's sums (and, with Verlet, its speeds). Not inlined, so that the compiler sees
     /// `self` unchanged across the loop and keeps its fields in registers.
-    #[inline(never)]
     fn finish_slab(&self, sl: usize, kick: Option<f64>, hydro: &[HydroForce], flags: Flags, out: &CloseOut) {
-        let verlet = self.cfg.scheme == Scheme::Verlet;
+        match (self.cfg.scheme == Scheme::Verlet, flags.hydro) {
+            (true, true) => self.finish_slab_of::<true, true>(sl, kick, hydro, flags, out),
+            (true, false) => self.finish_slab_of::<true, false>(sl, kick, hydro, flags, out),
+            (false, true) => self.finish_slab_of::<false, true>(sl, kick, hydro, flags, out),
+            (false, false) => self.finish_slab_of::<false, false>(sl, kick, hydro, flags, out),
+        }
+    }
+
+    /// [`Dem::finish_slab`] for the Verlet scheme or not, with hydrodynamic terms or not.
+    #[inline(never)]
+    fn finish_slab_of<const VERLET: bool, const HYDRO: bool>(
+        &self,
+        sl: usize,
+        kick: Option<f64>,
+        hydro: &[HydroForce],
+        flags: Flags,
+        out: &CloseOut,
+    ) {
         let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
         let half = kick.map(|dt| 0.5 * dt);
         for &i in &self.nl.order[self.nl.rows(sl)] {
             let i = i as usize;
-            let m = self.finish_particle(i, hydro, flags, out, &mut sum);
-            if verlet {
+            let m = self.finish_particle::<HYDRO>(i, hydro, flags, out, &mut sum);
+            if VERLET {
                 // the closing half kick with the new accelerations
                 speeds.add(i, self.kick(i, half, &m, out));
             }
@@ -1062,7 +1078,7 @@ impl Dem {
         // SAFETY: slab sl's entries: written by this task only
         unsafe {
             *out.sums.at(sl) = sum;
-            if verlet {
+            if VERLET {
                 speeds.store(sl, out);
             }
         }
@@ -1136,7 +1152,7 @@ impl Dem {
     /// tangential or rolling terms, its slip mobility; clears its contact sums for the next
     /// step, and adds its part of the step's sums to `sum`.
     #[inline(always)]
-    fn finish_particle(
+    fn finish_particle<const HYDRO: bool>(
         &self,
         i: usize,
         hydro: &[HydroForce],
@@ -1144,7 +1160,7 @@ impl Dem {
         out: &CloseOut,
         sum: &mut ForceSummary,
     ) -> Motion {
-        let Flags { rotation: rot, hydro: hydro_on, turning } = f;
+        let (Flags { rotation: rot, turning, .. }, hydro_on) = (f, HYDRO);
         // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it
         let (c, tu, hs) = unsafe { (out.acc.at(i), out.turns.at(i), out.hstate.at(i)) };
         let torque = if turning { std::mem::take(tu).torque } else { [0.0; 3] };
