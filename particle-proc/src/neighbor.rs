@@ -35,6 +35,8 @@ pub struct NeighborList {
     pub slab_start: Vec<u32>,
     pub order: Vec<u32>,
     pub row_start: Vec<u32>,
+    /// Per position in `order`.
+    kind: Vec<RowKind>,
     pub list: Vec<u32>,
     /// Positions at the last build.
     x_ref: Vec<V3>,
@@ -47,6 +49,18 @@ pub struct NeighborList {
     /// largest displacements ([`NeighborList::add_motion`]); unknown (∞) after a build at
     /// other than the current positions.
     moved: f64,
+}
+
+/// What a row's particle needs while the list is valid (it moves by at most half the skin
+/// from where the list was built).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RowKind {
+    /// Every partner is in the particle's own periodic image (it is farther than any listed
+    /// pair's reach from the periodic faces): the separation is `x_j − x_i`, the value
+    /// [`min_image`] gives, without the image tests.
+    pub interior: bool,
+    /// The particle may touch a wall.
+    pub near_wall: bool,
 }
 
 /// The cells −1, 0, +1 around each of `nc` cells along one axis, unique (small boxes have
@@ -160,13 +174,10 @@ impl NeighborList {
         bound.is_nan() || bound >= 0.999 * self.skin
     }
 
-    /// Every partner of a particle at `x` is in the same periodic image (farther than any
-    /// listed pair's reach from the periodic faces): the separation is `x_j − x`, the value
-    /// [`min_image`] gives, without the image tests.
+    /// What the rows `rows` (positions in `order`) need while the list is valid.
     #[inline(always)]
-    pub fn interior(&self, x: V3, dom: &Domain) -> bool {
-        let m = self.reach_max;
-        x[0] > m && x[0] < dom.lx - m && x[1] > m && x[1] < dom.ly - m
+    pub fn kinds(&self, rows: Range<usize>) -> &[RowKind] {
+        &self.kind[rows]
     }
 
     /// Largest displacement since the last build exceeds half the skin (or never built).
@@ -320,6 +331,19 @@ impl NeighborList {
                 self.row_start.push(last + l);
             }
         }
+        // from the build positions, with half the skin for the particle's motion while the
+        // list is valid and the reach for its partners'
+        let (m, h_skin) = (self.reach_max + 0.5 * self.skin, 0.5 * self.skin);
+        self.kind = order
+            .par_iter()
+            .map(|&i| {
+                let (xi, ri) = (x[i as usize], 0.5 * p.d[i as usize] + h_skin);
+                RowKind {
+                    interior: xi[0] > m && xi[0] < dom.lx - m && xi[1] > m && xi[1] < dom.ly - m,
+                    near_wall: xi[2] - dom.z0 < ri || dom.z1 - xi[2] < ri,
+                }
+            })
+            .collect();
         (self.slabs, self.slab_start, self.order) = (slabs, slab_start, order);
         self.moved = 0.0;
         self.x_ref = x.to_vec();

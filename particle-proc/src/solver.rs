@@ -483,7 +483,7 @@ fn wrap(x: f64, l: f64) -> f64 {
 impl Dem {
     /// A solver for `particles` under `cfg`; checks the particles against the domain.
     /// Positions are moved into the periodic box `[0, l_x) × [0, l_y)` (the pair passes rely
-    /// on it, see [`NeighborList::interior`]); the particle arrays must have one length.
+    /// on it, see [`RowKind::interior`](crate::neighbor::RowKind::interior)); the particle arrays must have one length.
     pub fn new(cfg: Config, mut particles: Particles) -> Result<Self, DemError> {
         let n = particles.len();
         let dom = cfg.domain;
@@ -716,7 +716,7 @@ impl Dem {
             let row = nl.row(k);
             // SAFETY: the entries of this slab's rows
             let gaps = unsafe { out.gaps.slice(row.clone()) };
-            let interior = nl.interior(xi, dom);
+            let interior = nl.kinds(k..k + 1)[0].interior;
             for (m, (&j, g)) in nl.list[row.clone()].iter().zip(gaps).enumerate() {
                 let (e, j) = (row.start + m, j as usize);
                 let rj = 0.5 * d[j];
@@ -1588,7 +1588,7 @@ mod tests {
             p.time.scheme = scheme.into();
             let cfg = p.validate().expect("valid box");
             let (d, l) = (cfg.d_p, cfg.domain.lx);
-            // the largest listed pair distance (`NeighborList::interior`)
+            // the largest listed pair distance (`RowKind::interior`)
             let reach = d + 2.0 * cfg.skin * cfg.d_p;
             let mut parts = Particles::default();
             // 1.1 d apart across the face: the first (the row's owner) 0.5 d farther than `reach`

@@ -68,20 +68,20 @@ impl Dem {
     /// `TAN`: the law has tangential or rolling terms; `UNI`: one diameter for all.
     #[inline(always)]
     fn verlet_rows_of<const TAN: bool, const UNI: bool>(&self, s: usize, dt: f64, out: &CloseOut) {
-        let (p, nl, dom) = (&self.p, &self.nl, &self.cfg.domain);
+        let (p, nl) = (&self.p, &self.nl);
         // the list's entries index these arrays (`Dem::verlet_scan`)
         assert!(nl.built_for(p.len()) && p.x.len() == p.len() && p.d.len() == p.len());
         let rows = nl.rows(s);
         let starts = &nl.row_start[rows.start..rows.end + 1];
-        for (&i, w) in nl.order[rows].iter().zip(starts.windows(2)) {
+        let kinds = nl.kinds(rows.clone());
+        for ((&i, w), kind) in nl.order[rows].iter().zip(starts.windows(2)).zip(kinds) {
             let (i, row) = (i as usize, w[0] as usize..w[1] as usize);
-            let (xi, ri) = (p.x[i], 0.5 * p.d[i]);
             let mut sum = RowSum::default();
             let fixed = p.fixed[i];
-            if !fixed && (xi[2] - dom.z0 < ri || dom.z1 - xi[2] < ri) {
+            if !fixed && kind.near_wall {
                 self.verlet_walls::<TAN>(i, dt, out, &mut sum);
             }
-            if nl.interior(xi, dom) {
+            if kind.interior {
                 self.verlet_scan::<TAN, UNI, false>(i, row, dt, out, &mut sum);
             } else {
                 self.verlet_scan::<TAN, UNI, true>(i, row, dt, out, &mut sum);
