@@ -115,7 +115,8 @@ impl Dem {
             let r = if WRAP { min_image(xi, xj, dom.lx, dom.ly) } else { sub(xj, xi) };
             let r2 = dot(r, r);
             if r2 < reach * reach {
-                self.verlet_pair::<TAN>(i, j, e, r, r2.sqrt(), reach, dt, out, sum);
+                let [rx, ry, rz] = r;
+                self.verlet_pair::<TAN>(i, j, e, rx, ry, rz, r2.sqrt(), reach, dt, out, sum);
             }
         }
     }
@@ -128,8 +129,10 @@ impl Dem {
         unsafe { Body { r, v: *out.v.at(k), w: *out.w.at(k), slip_mobility: *out.mobility.at(k) } }
     }
 
-    /// The touching pair `i`, `j` (entry `e`) at separation `r`, `dist` = |r| < `reach`:
-    /// its force and torques into `i`'s row sum and `j`'s entry.
+    /// The touching pair `i`, `j` (entry `e`) at separation `r = (rx, ry, rz)`, `dist` =
+    /// |r| < `reach`: its force and torques into `i`'s row sum and `j`'s entry. The separation
+    /// comes as three numbers, passed in registers (an array would be written to the stack
+    /// for every entry of the scan).
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn verlet_pair<const TAN: bool>(
@@ -137,7 +140,9 @@ impl Dem {
         i: usize,
         j: usize,
         e: usize,
-        r: V3,
+        rx: f64,
+        ry: f64,
+        rz: f64,
         dist: f64,
         reach: f64,
         dt: f64,
@@ -148,6 +153,7 @@ impl Dem {
         let (ri, rj) = (0.5 * d[i], 0.5 * d[j]);
         let roll = || (self.i_red(i, j), d[i] * d[j] / (2.0 * (d[i] + d[j])));
         let bodies = || (self.body_in(i, ri, out), self.body_in(j, rj, out));
+        let r = [rx, ry, rz];
         let c = self.law.force::<TAN>(r, dist, reach - dist, self.pair_spring(e, i, j), roll, bodies, dt);
         let ov = (reach - dist) / d[i].min(d[j]);
         sum.add(&c, ov);
