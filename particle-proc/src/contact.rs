@@ -229,6 +229,13 @@ pub struct Pair {
     pub r_roll: f64,
 }
 
+/// The smaller of a cap `a` and a value `b` (`b` when below the cap): `f64::min` for numbers,
+/// one instruction instead of three (it differs only when the cap is NaN, a state already lost).
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
 /// Magnitude of the normal force of eq. 30 along −n: overlap `d`, approach rate `u` = δ̇.
 #[inline(always)]
 fn normal_force(d: f64, u: f64, s: Spring) -> f64 {
@@ -299,7 +306,8 @@ impl ContactLaw {
     /// (bodies at the half step): normal eq. 30, tangential eq. 35 with the slip shared among
     /// the contacts as in [`ContactLaw::impulse`] (h = η_t Δt Σ n_k/m_t,k), collision torque
     /// eq. 40, rolling torque eq. 41 capped at the `I_red |ω_Δ|/Δt` that stops ω_Δ within a
-    /// step. `TAN` as for [`ContactLaw::impulse`].
+    /// step. `TAN` as for [`ContactLaw::impulse`]; the step length comes with its reciprocal
+    /// (computed once per step, not per pair).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn force<const TAN: bool>(
@@ -310,7 +318,7 @@ impl ContactLaw {
         s: Spring,
         roll: impl FnOnce() -> (f64, f64),
         bodies: impl FnOnce() -> (Body, Body),
-        dt: f64,
+        (dt, inv_dt): (f64, f64),
     ) -> PairForce {
         let n = scale(r, 1.0 / dist);
         let (i, j) = bodies();
@@ -320,9 +328,9 @@ impl ContactLaw {
             // the impulse form over a whole step in touch under the normal impulse F_n Δt
             let (jt, ang_i, ang_j) = self.turn_impulses(n, &i, &j, f_n.abs() * dt, s.eta, dt, roll);
             if let Some(jt) = jt {
-                c.force = axpy(c.force, 1.0 / dt, jt);
+                c.force = axpy(c.force, inv_dt, jt);
             }
-            (c.torque_i, c.torque_j) = (scale(ang_i, 1.0 / dt), scale(ang_j, 1.0 / dt));
+            (c.torque_i, c.torque_j) = (scale(ang_i, inv_dt), scale(ang_j, inv_dt));
         }
         c
     }
@@ -350,7 +358,7 @@ impl ContactLaw {
         let vt_n = norm(vt);
         if self.tangential && vt_n > 0.0 {
             let h = eta * tau * (i.slip_mobility + j.slip_mobility);
-            let jt = (self.mu * jn).min(eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
+            let jt = min(self.mu * jn, eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
             let jt = scale(vt, -jt / vt_n);
             if self.rotation {
                 let t = cross(n, jt); // eq. 40
@@ -363,7 +371,7 @@ impl ContactLaw {
             let wd_n = norm(wd);
             if wd_n > 0.0 {
                 let (i_red, r_roll) = roll();
-                let lr = (self.rolling * jn * r_roll).min(i_red * wd_n); // eq. 41
+                let lr = min(self.rolling * jn * r_roll, i_red * wd_n); // eq. 41
                 ang_i = axpy(ang_i, -lr / wd_n, wd);
                 ang_j = axpy(ang_j, lr / wd_n, wd);
             }

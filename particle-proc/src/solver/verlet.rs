@@ -30,7 +30,8 @@ impl RowSum {
         self.force = add(self.force, c.force);
         self.torque = add(self.torque, c.torque_i);
         self.n_contacts += 1;
-        self.max_overlap = self.max_overlap.max(ov);
+        // f64::max for numbers, without its NaN test (one maxsd)
+        self.max_overlap = if ov > self.max_overlap { ov } else { self.max_overlap };
     }
 
     /// Into the particle's entry (which the rows of other particles add to as well).
@@ -49,7 +50,7 @@ impl RowSum {
 fn add_contacts(a: &mut ContactSum, f: V3, n: u32, ov: f64) {
     a.force = add(a.force, f);
     a.n_contacts += n;
-    a.max_overlap = a.max_overlap.max(ov);
+    a.max_overlap = if ov > a.max_overlap { ov } else { a.max_overlap };
 }
 
 impl Dem {
@@ -57,6 +58,7 @@ impl Dem {
     /// [`Dem::close_step`]): the forces and torques of every touching listed pair and wall at
     /// the current positions and (half-step) velocities into the sums of `out`.
     pub(super) fn verlet_rows(&self, s: usize, dt: f64, out: &CloseOut) {
+        let dt = (dt, 1.0 / dt);
         match (self.law.tangential || self.law.rolling_on, self.uniform_d.is_some()) {
             (true, true) => self.verlet_rows_of::<true, true>(s, dt, out),
             (true, false) => self.verlet_rows_of::<true, false>(s, dt, out),
@@ -67,7 +69,7 @@ impl Dem {
 
     /// `TAN`: the law has tangential or rolling terms; `UNI`: one diameter for all.
     #[inline(always)]
-    fn verlet_rows_of<const TAN: bool, const UNI: bool>(&self, s: usize, dt: f64, out: &CloseOut) {
+    fn verlet_rows_of<const TAN: bool, const UNI: bool>(&self, s: usize, dt: (f64, f64), out: &CloseOut) {
         let (p, nl) = (&self.p, &self.nl);
         // the list's entries index these arrays (`Dem::verlet_scan`)
         assert!(nl.built_for(p.len()) && p.x.len() == p.len() && p.d.len() == p.len());
@@ -98,7 +100,7 @@ impl Dem {
         &self,
         i: usize,
         row: Range<usize>,
-        dt: f64,
+        dt: (f64, f64),
         out: &CloseOut,
         sum: &mut RowSum,
     ) {
@@ -116,7 +118,7 @@ impl Dem {
             let r2 = dot(r, r);
             if r2 < reach * reach {
                 let [rx, ry, rz] = r;
-                self.verlet_pair::<TAN>(i, j, e, rx, ry, rz, r2.sqrt(), reach, dt, out, sum);
+                self.verlet_pair::<TAN>(i, j, e, rx, ry, rz, r2.sqrt(), reach, dt.0, dt.1, out, sum);
             }
         }
     }
@@ -130,9 +132,9 @@ impl Dem {
     }
 
     /// The touching pair `i`, `j` (entry `e`) at separation `r = (rx, ry, rz)`, `dist` =
-    /// |r| < `reach`: its force and torques into `i`'s row sum and `j`'s entry. The separation
-    /// comes as three numbers, passed in registers (an array would be written to the stack
-    /// for every entry of the scan).
+    /// |r| < `reach`, over a step `dt` (reciprocal `inv_dt`): its force and torques into `i`'s
+    /// row sum and `j`'s entry. The numbers come one by one, passed in registers (an array
+    /// would be written to the stack for every entry of the scan).
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn verlet_pair<const TAN: bool>(
@@ -146,18 +148,21 @@ impl Dem {
         dist: f64,
         reach: f64,
         dt: f64,
+        inv_dt: f64,
         out: &CloseOut,
         sum: &mut RowSum,
     ) {
-        let d = &self.p.d;
-        let (ri, rj) = (0.5 * d[i], 0.5 * d[j]);
-        let roll = || (self.i_red(i, j), d[i] * d[j] / (2.0 * (d[i] + d[j])));
+        let (d, fixed) = (&self.p.d, &self.p.fixed);
+        // SAFETY: i and j are particles (listed partners; asserted by `verlet_rows_of`)
+        let (di, dj, fixed_j) = unsafe { (*d.get_unchecked(i), *d.get_unchecked(j), *fixed.get_unchecked(j)) };
+        let (ri, rj) = (0.5 * di, 0.5 * dj);
+        let roll = || (self.i_red(i, j), di * dj / (2.0 * (di + dj)));
         let bodies = || (self.body_in(i, ri, out), self.body_in(j, rj, out));
         let r = [rx, ry, rz];
-        let c = self.law.force::<TAN>(r, dist, reach - dist, self.pair_spring(e, i, j), roll, bodies, dt);
-        let ov = (reach - dist) / d[i].min(d[j]);
+        let c = self.law.force::<TAN>(r, dist, reach - dist, self.pair_spring(e, i, j), roll, bodies, (dt, inv_dt));
+        let ov = (reach - dist) / di.min(dj);
         sum.add(&c, ov);
-        if self.p.fixed[j] {
+        if fixed_j {
             return;
         }
         // SAFETY: j is a particle of this slab or the next one (the colouring)
@@ -170,7 +175,7 @@ impl Dem {
 
     /// The walls touching the mobile particle `i`, into its row sum.
     #[inline(never)]
-    fn verlet_walls<const TAN: bool>(&self, i: usize, dt: f64, out: &CloseOut, sum: &mut RowSum) {
+    fn verlet_walls<const TAN: bool>(&self, i: usize, dt: (f64, f64), out: &CloseOut, sum: &mut RowSum) {
         let dom = &self.cfg.domain;
         let (ri, zi) = (0.5 * self.p.d[i], self.p.x[i][2]);
         let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
