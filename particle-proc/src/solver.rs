@@ -58,6 +58,17 @@ pub struct GridFluid<'a> {
     pub bed: Option<&'a BedSurface>,
 }
 
+/// The constants of one particle that its velocity updates read together: reciprocal
+/// translational inertia 1/((β + C_m) V_p) (C_m only with added mass), reciprocal rotational
+/// inertia 1/I_p, body force (its z component) and [`slip_mass`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Inertia {
+    inv_mass: f64,
+    inv_inertia: f64,
+    body: f64,
+    slip_mass: f64,
+}
+
 /// Accelerations a, α of one particle at the end of the last step (for the next drift).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Motion {
@@ -236,17 +247,13 @@ pub struct Dem {
     /// The solver's threads; a step runs inside it as one job (each hand-over from the caller's
     /// thread wakes the pool: tens of µs on a virtual machine).
     pool: std::sync::Arc<rayon::ThreadPool>,
-    /// Reciprocal translational inertia 1/((β + C_m) V_p) (C_m only with added mass), physical
-    /// mass β V_p, rotational inertia I_p and its reciprocal, body force (its z component).
-    inv_mass: Vec<f64>,
+    /// Per particle: the constants the velocity updates read ([`Inertia`]), the physical mass
+    /// β V_p and the rotational inertia I_p.
+    kin: Vec<Inertia>,
     mass_phys: Vec<f64>,
+    inertia: Vec<f64>,
     /// The diameter when all particles have one (the pair loops then need no diameters).
     uniform_d: Option<f64>,
-    /// [`slip_mass`] of each particle.
-    slip_mass: Vec<f64>,
-    inertia: Vec<f64>,
-    inv_inertia: Vec<f64>,
-    body: Vec<f64>,
     motion: Vec<Motion>,
     hstate: Vec<HydroState>,
     /// Touching contacts of each particle at the end of the last step.
@@ -303,7 +310,8 @@ impl ForceSummary {
     #[inline(always)]
     fn add(&mut self, i: usize, c: &ContactSum, torque_held: bool, limit: f64) {
         self.contacts += c.n_contacts as u64;
-        self.max_overlap = self.max_overlap.max(c.max_overlap);
+        // f64::max for numbers, without its NaN test (one maxsd)
+        self.max_overlap = if c.max_overlap > self.max_overlap { c.max_overlap } else { self.max_overlap };
         self.torque_held += torque_held as u64;
         if c.max_overlap > limit && self.first_over.is_none() {
             self.first_over = Some((i, c.max_overlap));
@@ -331,13 +339,13 @@ fn first(a: Option<usize>, b: Option<usize>) -> Option<usize> {
 
 /// Accelerations of one particle under the total force and torque (zero when fixed).
 #[inline(always)]
-fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, body: f64, inv_m: f64, inv_i: f64) -> Motion {
+fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, k: &Inertia) -> Motion {
     if fixed {
         return Motion::default();
     }
     Motion {
-        acc: scale(add(force, [0.0, 0.0, body]), inv_m),
-        alpha: if rotation { scale(torque, inv_i) } else { [0.0; 3] },
+        acc: scale(add(force, [0.0, 0.0, k.body]), k.inv_mass),
+        alpha: if rotation { scale(torque, k.inv_inertia) } else { [0.0; 3] },
     }
 }
 
@@ -360,7 +368,7 @@ struct Speeds {
 impl Speeds {
     #[inline(always)]
     fn add(&mut self, i: usize, (v2, finite): (f64, bool)) {
-        self.v2 = self.v2.max(v2);
+        self.v2 = if v2 > self.v2 { v2 } else { self.v2 }; // f64::max for numbers (NaN: flagged below)
         if !finite && self.first_bad.is_none() {
             self.first_bad = Some(i);
         }
@@ -542,16 +550,21 @@ impl Dem {
         let hydro = Hydro { model: m, re_tau: cfg.re_tau, g: cfg.g };
         let c_m = if m.added_mass { C_M } else { 0.0 };
         let mass_phys: Vec<f64> = (0..n).map(|i| particles.beta[i] * volume(particles.d[i])).collect();
-        let inv_mass = (0..n).map(|i| 1.0 / ((particles.beta[i] + c_m) * volume(particles.d[i]))).collect();
         let inertia: Vec<f64> =
             (0..n).map(|i| std::f64::consts::PI / 60.0 * particles.beta[i] * particles.d[i].powi(5)).collect();
-        let body =
-            (0..n).map(|i| if m.body { -cfg.body_force(particles.d[i], particles.beta[i]) } else { 0.0 }).collect();
+        let kin = (0..n)
+            .map(|i| {
+                let (d, beta, fixed) = (particles.d[i], particles.beta[i], particles.fixed[i]);
+                Inertia {
+                    inv_mass: 1.0 / ((beta + c_m) * volume(d)),
+                    inv_inertia: 1.0 / inertia[i],
+                    body: if m.body { -cfg.body_force(d, beta) } else { 0.0 },
+                    slip_mass: slip_mass(fixed, m.rotation, mass_phys[i], inertia[i], 0.5 * d),
+                }
+            })
+            .collect();
         let skin = cfg.skin * cfg.d_p;
         let uniform_d = particles.d.first().copied().filter(|d0| particles.d.iter().all(|d| d == d0));
-        let slip_mass = (0..n)
-            .map(|i| slip_mass(particles.fixed[i], m.rotation, mass_phys[i], inertia[i], 0.5 * particles.d[i]))
-            .collect();
         Ok(Self {
             law,
             hydro,
@@ -569,13 +582,10 @@ impl Dem {
                 hydro: vec![HydroForce::default(); n],
             },
             pool: std::sync::Arc::new(pool),
-            inv_mass,
+            kin,
             mass_phys,
-            uniform_d,
-            slip_mass,
-            inv_inertia: inertia.iter().map(|m| 1.0 / m).collect(),
             inertia,
-            body,
+            uniform_d,
             motion: vec![Motion::default(); n],
             hstate: vec![HydroState::default(); n],
             n_contacts: vec![0; n],
@@ -1107,7 +1117,8 @@ impl Dem {
         };
         let m = &self.cfg.model;
         let (c, tu) = unsafe { (&*out.acc.at(i), &*out.turns.at(i)) };
-        let mut imp = add(c.impulse, [0.0, 0.0, self.body[i] * dt]);
+        let k = &self.kin[i];
+        let mut imp = add(c.impulse, [0.0, 0.0, k.body * dt]);
         let mut ang = tu.ang_impulse;
         let hydro_on = m.hydrodynamic();
         let hs = unsafe { out.hstate.at(i) };
@@ -1117,7 +1128,7 @@ impl Dem {
             ang = axpy(ang, 0.5 * dt, add(hs.th, h.torque));
         }
         let v_old = *v;
-        *v = axpy(v_old, self.inv_mass[i], imp);
+        *v = axpy(v_old, k.inv_mass, imp);
         if hydro_on {
             let h = &hydro[i];
             let mut fbi = scale(add(hs.ffb, h.feedback), 0.5 * dt);
@@ -1127,7 +1138,7 @@ impl Dem {
             hs.fb_impulse = add(hs.fb_impulse, fbi);
         }
         if m.rotation {
-            *w = axpy(*w, self.inv_inertia[i], ang);
+            *w = axpy(*w, k.inv_inertia, ang);
         }
         speed_check(v, w, self.cfg.model.rotation)
     }
@@ -1172,12 +1183,13 @@ impl Dem {
             (c.force, torque)
         };
         let fixed = self.p.fixed[i];
-        let m = accelerations(f, t, fixed, rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
+        let k = &self.kin[i];
+        let m = accelerations(f, t, fixed, rot, k);
         unsafe {
             *out.motion.at(i) = m;
             *out.n_contacts.at(i) = c.n_contacts;
             if turning {
-                *out.mobility.at(i) = slip_mobility(c.n_contacts, self.slip_mass[i]);
+                *out.mobility.at(i) = slip_mobility(c.n_contacts, k.slip_mass);
             }
         }
         sum.add(i, c, hydro_on && h.torque_held, self.cfg.max_overlap);
@@ -1240,8 +1252,7 @@ impl Dem {
             let st = &mut self.hstate[i];
             (st.fh, st.th, st.ffb) = (h.force, h.torque, h.feedback);
             let (f, t) = (add(st.fc, h.force), add(st.tc, h.torque));
-            self.motion[i] =
-                accelerations(f, t, self.p.fixed[i], rot, self.body[i], self.inv_mass[i], self.inv_inertia[i]);
+            self.motion[i] = accelerations(f, t, self.p.fixed[i], rot, &self.kin[i]);
         }
     }
 
@@ -1521,7 +1532,7 @@ impl Dem {
             (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
         }
         self.primed = primed;
-        self.mobility = self.n_contacts.iter().zip(&self.slip_mass).map(|(&n, &m_t)| slip_mobility(n, m_t)).collect();
+        self.mobility = self.n_contacts.iter().zip(&self.kin).map(|(&n, k)| slip_mobility(n, k.slip_mass)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
         // are summed in the same order; derived per-entry data follows from it
         self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
