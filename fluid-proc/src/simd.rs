@@ -1,6 +1,8 @@
 //! Runtime dispatch of the operator kernels to the vector unit of the machine.
 //!
-//! The workspace builds for the baseline x86-64 target (SSE2, no FMA). A [`Kernel`] is
+//! The workspace builds for x86-64-v3 (`.cargo/config.toml`: AVX2 and FMA available to the
+//! compiler, which never fuses a multiply and an add on its own) or, with
+//! `RUSTFLAGS="-C target-cpu=x86-64"`, for the baseline (SSE2). A [`Kernel`] is
 //! written once, generic over its multiply-add ([`Arith`]), on fixed-width lane arrays
 //! (`[f64; 8]`) that LLVM vectorises; [`run`] executes it compiled for AVX-512 + FMA or
 //! AVX2 + FMA when the CPU has them (one cached feature check per call), else with separate

@@ -46,13 +46,15 @@ pub struct NeighborList {
     reach_max: f64,
     pub builds: u64,
     /// Upper bound on any particle's displacement since the build: the sum of the steps'
-    /// largest displacements ([`NeighborList::add_motion`]); unknown (∞) after a build at
-    /// other than the current positions.
+    /// largest displacements ([`NeighborList::add_motion`]); ∞ when unknown (after a build at
+    /// other than the current positions, [`NeighborList::build_at_reference`]).
     moved: f64,
+    /// The rounding of one step's position update, added to `moved` per step.
+    ulp_slack: f64,
 }
 
 /// What a row's particle needs while the list is valid (it moves by at most half the skin
-/// from where the list was built).
+/// from where the list was built; decided with a whole skin).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RowKind {
     /// Every partner is in the particle's own periodic image (it is farther than any listed
@@ -161,14 +163,15 @@ impl NeighborList {
     }
 
     /// Adds the largest displacement of a particle in one step to the bound on the motion
-    /// since the build (∞: unknown, as for a list built at other than the current positions).
+    /// since the build (∞: unknown), with the rounding of the positions' update (at most half
+    /// an ulp of the largest coordinate per component and step, taken as 4 ε max(L)).
     pub fn add_motion(&mut self, step: f64) {
-        self.moved += step;
+        self.moved += step + self.ulp_slack;
     }
 
     /// The motion bound, plus `ahead` for motion still to come, admits a particle displaced by
     /// more than half the skin ([`NeighborList::displaced`]); false only when none can be (with a
-    /// margin of 10⁻³ of the skin for the rounding of the sums and positions, ≈ 10⁻¹⁵ each).
+    /// margin of 10⁻³ of the skin for the rounding of the bound's own sum).
     pub fn may_be_displaced(&self, ahead: f64) -> bool {
         let bound = 2.0 * (self.moved + ahead);
         bound.is_nan() || bound >= 0.999 * self.skin
@@ -180,7 +183,9 @@ impl NeighborList {
         &self.kind[rows]
     }
 
-    /// Largest displacement since the last build exceeds half the skin (or never built).
+    /// Largest displacement since the last build exceeds half the skin (or never built). Fixed
+    /// particles are tested too (they stay at their reference positions, except after a
+    /// restore, whose list is tested this way before use).
     pub fn needs_rebuild(&self, p: &Particles, dom: &Domain) -> bool {
         if !self.built_for(p.len()) {
             return true;
@@ -191,6 +196,14 @@ impl NeighborList {
     /// Positions at the last build (`None` before the first).
     pub fn reference(&self) -> Option<&[V3]> {
         (!self.x_ref.is_empty()).then_some(&self.x_ref[..])
+    }
+
+    /// [`NeighborList::build`] at the reference positions `x_ref` of a checkpointed list, the
+    /// particles being elsewhere by an unknown amount (so the displacement is tested every step
+    /// until the next build).
+    pub fn build_at_reference(&mut self, x_ref: &[V3], p: &Particles, dom: &Domain) {
+        self.build(x_ref, p, dom);
+        self.moved = f64::INFINITY;
     }
 
     /// Rebuild at the positions `x` of the particles `p` (normally `p.x`; a restart passes the
@@ -331,9 +344,10 @@ impl NeighborList {
                 self.row_start.push(last + l);
             }
         }
-        // from the build positions, with half the skin for the particle's motion while the
-        // list is valid and the reach for its partners'
-        let (m, h_skin) = (self.reach_max + 0.5 * self.skin, 0.5 * self.skin);
+        // from the build positions, with the particle's motion while the list is valid (half
+        // the skin; a whole one here, so that no rounding matters) and the reach for its
+        // partners'
+        let (m, h_skin) = (self.reach_max + self.skin, self.skin);
         self.kind = order
             .par_iter()
             .map(|&i| {
@@ -346,6 +360,8 @@ impl NeighborList {
             .collect();
         (self.slabs, self.slab_start, self.order) = (slabs, slab_start, order);
         self.moved = 0.0;
+        let extent = [dom.lx, dom.ly, dom.z0.abs(), dom.z1.abs()].into_iter().fold(0.0, f64::max);
+        self.ulp_slack = 4.0 * f64::EPSILON * extent;
         self.x_ref = x.to_vec();
         self.builds += 1;
     }

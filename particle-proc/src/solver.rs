@@ -1054,8 +1054,7 @@ impl Dem {
     /// The closing phase of slab `sl` ([`Dem::close_step`]): [`Dem::finish_particle`] for each
     /// of its particles, and with the Verlet scheme the closing half kick of a step `kick`
     /// (none when priming); stores
-    /// the slab's sums (and, with Verlet, its speeds). Not inlined, so that the compiler sees
-    /// `self` unchanged across the loop and keeps its fields in registers.
+    /// the slab's sums (and, with Verlet, its speeds), through [`Dem::finish_slab_of`].
     fn finish_slab(&self, sl: usize, kick: Option<f64>, hydro: &[HydroForce], flags: Flags, out: &CloseOut) {
         match (self.cfg.scheme == Scheme::Verlet, flags.hydro) {
             (true, true) => self.finish_slab_of::<true, true>(sl, kick, hydro, flags, out),
@@ -1065,7 +1064,9 @@ impl Dem {
         }
     }
 
-    /// [`Dem::finish_slab`] for the Verlet scheme or not, with hydrodynamic terms or not.
+    /// [`Dem::finish_slab`] for the Verlet scheme or not, with hydrodynamic terms or not. Not
+    /// inlined, so that the compiler sees `self` unchanged across the loop and keeps its fields
+    /// in registers.
     #[inline(never)]
     fn finish_slab_of<const VERLET: bool, const HYDRO: bool>(
         &self,
@@ -1328,6 +1329,10 @@ impl Dem {
             });
             (left, displaced, step_move, check)
         };
+        // the bound on the motion since the build (unknown after a particle left or is not
+        // finite: the drift moved the others all the same)
+        self.last_move = step_move.sqrt();
+        self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
         if let Some(i) = left {
             let x = self.p.x[i];
             let (quantity, value) =
@@ -1342,8 +1347,6 @@ impl Dem {
         let t0 = std::time::Instant::now();
         // 2. neighbours: rebuilt when a particle moved more than half the skin since the last
         // build (tested above, or here when this step moved more than guessed)
-        self.last_move = step_move.sqrt();
-        self.nl.add_motion(self.last_move);
         let moved = !self.nl.built_for(self.p.len())
             || displaced
             || (!checked && self.nl.may_be_displaced(0.0) && {
@@ -1538,9 +1541,7 @@ impl Dem {
         self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
         if let Some(x_ref) = x_ref {
             let (nl, p, dom) = (&mut self.nl, &self.p, self.cfg.domain);
-            self.pool.install(|| nl.build(&x_ref, p, &dom));
-            // the particles have moved from x_ref by an unknown amount: test each step
-            nl.add_motion(f64::INFINITY);
+            self.pool.install(|| nl.build_at_reference(&x_ref, p, &dom));
         }
         self.gaps = Vec::new();
         self.springs = Springs { dt: f64::NAN, ..Default::default() };
@@ -1571,7 +1572,9 @@ mod tests {
         assert!(recorded == full, "candidate pass and full scan differ");
     }
 
-    /// A Verlet run restored from a checkpoint continues bit for bit.
+    /// A Verlet run restored from a checkpoint continues bit for bit, with its neighbour
+    /// rebuilds on the same steps (the restored list tests every particle's displacement each
+    /// step until its first rebuild, the running one only when its motion bound admits one).
     #[test]
     fn verlet_checkpoint_restart_continues_bit_for_bit() {
         let mut a = dense_box(2, "verlet");
@@ -1582,10 +1585,15 @@ mod tests {
         let saved = a.state_bytes();
         let mut b = dense_box(1, "verlet");
         assert!(b.restore_bytes(&saved).expect("restore").is_empty());
-        for _ in 0..100 {
+        let (mut rebuilt_a, mut rebuilt_b) = (Vec::new(), Vec::new());
+        for k in 0..200 {
+            let (na, nb) = (a.nl.builds, b.nl.builds);
             a.step(dt, &FluidSource::None).expect("box step");
             b.step(dt, &FluidSource::None).expect("box step");
+            (a.nl.builds > na).then(|| rebuilt_a.push(k));
+            (b.nl.builds > nb).then(|| rebuilt_b.push(k));
         }
+        assert!(rebuilt_a.len() >= 2 && rebuilt_a == rebuilt_b, "rebuilds {rebuilt_a:?} vs {rebuilt_b:?}");
         assert!(a.stats.contacts > 0 && state_bits(&a) == state_bits(&b), "restart differs");
     }
 

@@ -71,8 +71,8 @@ impl Dem {
     #[inline(always)]
     fn verlet_rows_of<const TAN: bool, const UNI: bool>(&self, s: usize, dt: (f64, f64), out: &CloseOut) {
         let (p, nl) = (&self.p, &self.nl);
-        // the list's entries index these arrays (`Dem::verlet_scan`)
-        assert!(nl.built_for(p.len()) && p.x.len() == p.len() && p.d.len() == p.len());
+        // the list's entries index these arrays (`Dem::verlet_scan`, `Dem::verlet_pair`)
+        assert!(nl.built_for(p.len()) && [p.x.len(), p.d.len(), p.fixed.len()].iter().all(|&l| l == p.len()));
         let rows = nl.rows(s);
         let starts = &nl.row_start[rows.start..rows.end + 1];
         let kinds = nl.kinds(rows.clone());
