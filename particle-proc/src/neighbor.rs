@@ -31,13 +31,13 @@ pub fn min_image(a: V3, b: V3, lx: f64, ly: f64) -> V3 {
 /// `order[k]` are `list[row_start[k]..row_start[k + 1]]`.
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
-    pub slabs: usize,
-    pub slab_start: Vec<u32>,
-    pub order: Vec<u32>,
-    pub row_start: Vec<u32>,
+    slabs: usize,
+    slab_start: Vec<u32>,
+    order: Vec<u32>,
+    row_start: Vec<u32>,
     /// Per position in `order`.
     kind: Vec<RowKind>,
-    pub list: Vec<u32>,
+    list: Vec<u32>,
     /// Positions at the last build.
     x_ref: Vec<V3>,
     skin: f64,
@@ -114,6 +114,32 @@ fn slab_count(nc: usize) -> usize {
 impl NeighborList {
     pub fn new(skin: f64) -> Self {
         Self { skin, slabs: 1, ..Default::default() }
+    }
+
+    /// Slab count (module doc).
+    #[inline(always)]
+    pub fn slabs(&self) -> usize {
+        self.slabs
+    }
+
+    /// The particles in slab order: row `k` belongs to particle `order()[k]`.
+    #[inline(always)]
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Where each row starts in [`NeighborList::list`] (one more than rows: the end).
+    #[inline(always)]
+    pub fn row_starts(&self) -> &[u32] {
+        &self.row_start
+    }
+
+    /// The partners of all rows, row after row; every entry is the index of a particle the list
+    /// was built for (the pair loops index particle arrays with them unchecked), which is why
+    /// the list is read-only outside this module.
+    #[inline(always)]
+    pub fn list(&self) -> &[u32] {
+        &self.list
     }
 
     /// Positions in `order` of the particles of slab `s`.

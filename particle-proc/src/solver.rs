@@ -713,7 +713,7 @@ impl Dem {
         cands.clear();
         let onset = 2.0 * v_bound * dt;
         for k in nl.rows(s) {
-            let i = nl.order[k] as usize;
+            let i = nl.order()[k] as usize;
             let (ri, xi) = (0.5 * d[i], x[i]);
             let (z_old, z_new) = (x_old[i][2], xi[2]);
             let gap_new = (z_new - dom.z0).min(dom.z1 - z_new);
@@ -727,7 +727,7 @@ impl Dem {
             // SAFETY: the entries of this slab's rows
             let gaps = unsafe { out.gaps.slice(row.clone()) };
             let interior = nl.kinds(k..k + 1)[0].interior;
-            for (m, (&j, g)) in nl.list[row.clone()].iter().zip(gaps).enumerate() {
+            for (m, (&j, g)) in nl.list()[row.clone()].iter().zip(gaps).enumerate() {
                 let (e, j) = (row.start + m, j as usize);
                 let rj = 0.5 * d[j];
                 let reach = ri + rj;
@@ -834,7 +834,7 @@ impl Dem {
             Some(c) => c.iter().for_each(|&(i, e)| visit(i as usize, e)),
             None => {
                 for k in nl.rows(s) {
-                    let i = nl.order[k] as usize;
+                    let i = nl.order()[k] as usize;
                     if !p.fixed[i] {
                         visit(i, WALLS);
                     }
@@ -866,7 +866,7 @@ impl Dem {
     #[inline(always)]
     fn force_pair(&self, i: usize, e: usize, dt: f64, reach_add: f64, out: &CloseOut) {
         let (p, dom) = (&self.p, &self.cfg.domain);
-        let j = self.nl.list[e] as usize;
+        let j = self.nl.list()[e] as usize;
         let reach = 0.5 * p.d[i] + 0.5 * p.d[j]; // as the gap was written
         let g = self.gaps[e];
         if g >= reach_add * (2.0 * reach + reach_add) {
@@ -980,7 +980,7 @@ impl Dem {
             std::mem::take(&mut self.mobility),
             std::mem::take(&mut self.scratch),
         );
-        let slabs = self.nl.slabs;
+        let slabs = self.nl.slabs();
         // the passes below index these by particle without bounds checks (`Shared::at`)
         let n = self.p.len();
         let per_particle = [
@@ -1078,7 +1078,7 @@ impl Dem {
     ) {
         let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
         let half = kick.map(|dt| 0.5 * dt);
-        for &i in &self.nl.order[self.nl.rows(sl)] {
+        for &i in &self.nl.order()[self.nl.rows(sl)] {
             let i = i as usize;
             let m = self.finish_particle::<HYDRO>(i, hydro, flags, out, &mut sum);
             if VERLET {
@@ -1100,7 +1100,7 @@ impl Dem {
     #[inline(never)]
     fn velocity_slab(&self, sl: usize, dt: Option<f64>, hydro: &[HydroForce], out: &CloseOut) {
         let mut speeds = Speeds::default();
-        for &i in &self.nl.order[self.nl.rows(sl)] {
+        for &i in &self.nl.order()[self.nl.rows(sl)] {
             speeds.add(i as usize, self.update_velocity(i as usize, dt, hydro, out));
         }
         // SAFETY: slab sl's entries: written by this task only
@@ -1357,7 +1357,7 @@ impl Dem {
             let (nl, p) = (&mut self.nl, &self.p);
             self.pool.install(|| nl.build(&p.x, p, &dom));
         }
-        if !verlet && (self.gap_builds != self.nl.builds || self.gaps.len() != self.nl.list.len()) {
+        if !verlet && (self.gap_builds != self.nl.builds || self.gaps.len() != self.nl.list().len()) {
             self.refresh_gaps();
         }
         self.match_springs(dt);
@@ -1376,7 +1376,7 @@ impl Dem {
         // 4. contact impulses, and the force pass's candidates for speeds up to a bound
         let v_bound = self.candidate_speed_factor * self.v_max;
         if !verlet {
-            sc.cands.resize_with(self.nl.slabs, Vec::new);
+            sc.cands.resize_with(self.nl.slabs(), Vec::new);
             let out = ImpulseOut {
                 gaps: Shared::new(&mut self.gaps),
                 acc: Shared::new(&mut sc.contacts),
@@ -1449,9 +1449,9 @@ impl Dem {
         let (p, dom, nl) = (&self.p, &self.cfg.domain, &self.nl);
         let spring = |delta: f64| if delta > 0.0 { 0.5 * self.cfg.k_c * delta * delta } else { 0.0 };
         let mut e = 0.0;
-        for k in 0..nl.order.len() {
-            let i = nl.order[k] as usize;
-            for &j in &nl.list[nl.row(k)] {
+        for k in 0..nl.order().len() {
+            let i = nl.order()[k] as usize;
+            for &j in &nl.list()[nl.row(k)] {
                 let j = j as usize;
                 e += spring(0.5 * (p.d[i] + p.d[j]) - norm(min_image(p.x[i], p.x[j], dom.lx, dom.ly)));
             }

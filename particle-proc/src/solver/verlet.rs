@@ -74,9 +74,9 @@ impl Dem {
         // the list's entries index these arrays (`Dem::verlet_scan`, `Dem::verlet_pair`)
         assert!(nl.built_for(p.len()) && [p.x.len(), p.d.len(), p.fixed.len()].iter().all(|&l| l == p.len()));
         let rows = nl.rows(s);
-        let starts = &nl.row_start[rows.start..rows.end + 1];
+        let starts = &nl.row_starts()[rows.start..rows.end + 1];
         let kinds = nl.kinds(rows.clone());
-        for ((&i, w), kind) in nl.order[rows].iter().zip(starts.windows(2)).zip(kinds) {
+        for ((&i, w), kind) in nl.order()[rows].iter().zip(starts.windows(2)).zip(kinds) {
             let (i, row) = (i as usize, w[0] as usize..w[1] as usize);
             let mut sum = RowSum::default();
             let fixed = p.fixed[i];
@@ -106,7 +106,7 @@ impl Dem {
     ) {
         let (x, d, dom) = (&self.p.x[..], &self.p.d[..], &self.cfg.domain);
         let (xi, ri) = (x[i], 0.5 * d[i]);
-        let list = &self.nl.list[row.clone()];
+        let list = &self.nl.list()[row.clone()];
         let reach_uni = self.uniform_d.unwrap_or(0.0);
         for (e, &j) in row.zip(list) {
             let j = j as usize;
