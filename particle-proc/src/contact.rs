@@ -229,13 +229,6 @@ pub struct Pair {
     pub r_roll: f64,
 }
 
-/// The smaller of a cap `a` and a value `b` (`b` when below the cap): `f64::min` for numbers,
-/// one instruction instead of three (it differs only when the cap is NaN, a state already lost).
-#[inline(always)]
-fn min(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
-}
-
 /// Magnitude of the normal force of eq. 30 along −n: overlap `d`, approach rate `u` = δ̇.
 #[inline(always)]
 fn normal_force(d: f64, u: f64, s: Spring) -> f64 {

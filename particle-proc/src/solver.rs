@@ -310,8 +310,7 @@ impl ForceSummary {
     #[inline(always)]
     fn add(&mut self, i: usize, c: &ContactSum, torque_held: bool, limit: f64) {
         self.contacts += c.n_contacts as u64;
-        // f64::max for numbers, without its NaN test (one maxsd)
-        self.max_overlap = if c.max_overlap > self.max_overlap { c.max_overlap } else { self.max_overlap };
+        self.max_overlap = max(self.max_overlap, c.max_overlap);
         self.torque_held += torque_held as u64;
         if c.max_overlap > limit && self.first_over.is_none() {
             self.first_over = Some((i, c.max_overlap));
@@ -368,7 +367,7 @@ struct Speeds {
 impl Speeds {
     #[inline(always)]
     fn add(&mut self, i: usize, (v2, finite): (f64, bool)) {
-        self.v2 = if v2 > self.v2 { v2 } else { self.v2 }; // f64::max for numbers (NaN: flagged below)
+        self.v2 = max(self.v2, v2); // a NaN is flagged below
         if !finite && self.first_bad.is_none() {
             self.first_bad = Some(i);
         }
@@ -491,7 +490,8 @@ fn wrap(x: f64, l: f64) -> f64 {
 impl Dem {
     /// A solver for `particles` under `cfg`; checks the particles against the domain.
     /// Positions are moved into the periodic box `[0, l_x) × [0, l_y)` (the pair passes rely
-    /// on it, see [`RowKind::interior`](crate::neighbor::RowKind::interior)); the particle arrays must have one length.
+    /// on it, see [`RowKind::interior`](crate::neighbor::RowKind::interior)); the particle
+    /// arrays must have one length.
     pub fn new(cfg: Config, mut particles: Particles) -> Result<Self, DemError> {
         let n = particles.len();
         let dom = cfg.domain;

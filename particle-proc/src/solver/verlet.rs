@@ -30,8 +30,7 @@ impl RowSum {
         self.force = add(self.force, c.force);
         self.torque = add(self.torque, c.torque_i);
         self.n_contacts += 1;
-        // f64::max for numbers, without its NaN test (one maxsd)
-        self.max_overlap = if ov > self.max_overlap { ov } else { self.max_overlap };
+        self.max_overlap = max(self.max_overlap, ov);
     }
 
     /// Into the particle's entry (which the rows of other particles add to as well).
@@ -50,7 +49,7 @@ impl RowSum {
 fn add_contacts(a: &mut ContactSum, f: V3, n: u32, ov: f64) {
     a.force = add(a.force, f);
     a.n_contacts += n;
-    a.max_overlap = if ov > a.max_overlap { ov } else { a.max_overlap };
+    a.max_overlap = max(a.max_overlap, ov);
 }
 
 impl Dem {
