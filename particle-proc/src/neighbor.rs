@@ -18,6 +18,9 @@ use crate::vec3::{V3, sub};
 use rayon::prelude::*;
 use std::ops::Range;
 
+mod groups;
+pub use groups::{Group, PairGroups, Sides};
+
 /// Minimum-image difference `b − a` in a periodic x–y box.
 #[inline(always)]
 pub fn min_image(a: V3, b: V3, lx: f64, ly: f64) -> V3 {
@@ -51,6 +54,9 @@ pub struct NeighborList {
     moved: f64,
     /// The rounding of one step's position update, added to `moved` per step.
     ulp_slack: f64,
+    /// The entries as grouped pairs, derived at each build when asked for
+    /// ([`NeighborList::with_pair_groups`]).
+    groups: Option<PairGroups>,
 }
 
 /// What a row's particle needs while the list is valid (it moves by at most half the skin
@@ -114,6 +120,18 @@ fn slab_count(nc: usize) -> usize {
 impl NeighborList {
     pub fn new(skin: f64) -> Self {
         Self { skin, slabs: 1, ..Default::default() }
+    }
+
+    /// Derives the [`PairGroups`] at every build (for the pair pass of the Verlet scheme).
+    pub fn with_pair_groups(mut self) -> Self {
+        self.groups = Some(PairGroups::default());
+        self
+    }
+
+    /// The grouped pairs, when derived ([`NeighborList::with_pair_groups`]).
+    #[inline(always)]
+    pub fn pair_groups(&self) -> Option<&PairGroups> {
+        self.groups.as_ref()
     }
 
     /// Slab count (module doc).
@@ -385,6 +403,9 @@ impl NeighborList {
             })
             .collect();
         (self.slabs, self.slab_start, self.order) = (slabs, slab_start, order);
+        if self.groups.is_some() {
+            self.groups = Some(PairGroups::of(self, p));
+        }
         self.moved = 0.0;
         let extent = [dom.lx, dom.ly, dom.z0.abs(), dom.z1.abs()].into_iter().fold(0.0, f64::max);
         self.ulp_slack = 4.0 * f64::EPSILON * extent;
@@ -398,18 +419,25 @@ mod tests {
     use super::*;
     use crate::bedgen::Rng;
 
+    /// A box `0.9 l × l × 3` of 40 l² polydisperse particles (d in [0.5, 1)) at random, every
+    /// `fixed_every`-th fixed.
+    pub(super) fn random_box(l: f64, seed: u64, fixed_every: usize) -> (Domain, Particles) {
+        let dom = Domain { lx: l * 0.9, ly: l, z0: 0.0, z1: 3.0 };
+        let mut rng = Rng::new(seed);
+        let mut p = Particles::default();
+        for k in 0..(40.0 * l * l) as usize {
+            let x = [rng.uniform() * dom.lx, rng.uniform() * dom.ly, 0.3 + 2.4 * rng.uniform()];
+            p.push(x, 0.5 + 0.5 * rng.uniform(), 1.0, k % fixed_every == 0);
+        }
+        (dom, p)
+    }
+
     /// Every pair within the cut-off once, owned as the module doc says, for box sizes giving
     /// 1, 2, 3 (→ 2) and many cell layers.
     #[test]
     fn half_list_holds_every_close_pair_once_with_a_colourable_owner() {
         for l in [1.5, 2.5, 3.5, 7.0, 12.0] {
-            let dom = Domain { lx: l * 0.9, ly: l, z0: 0.0, z1: 3.0 };
-            let mut rng = Rng::new(7);
-            let mut p = Particles::default();
-            for k in 0..(40.0 * l * l) as usize {
-                let x = [rng.uniform() * dom.lx, rng.uniform() * dom.ly, 0.3 + 2.4 * rng.uniform()];
-                p.push(x, 0.5 + 0.5 * rng.uniform(), 1.0, k % 7 == 0);
-            }
+            let (dom, p) = random_box(l, 7, 7);
             let mut nl = NeighborList::new(0.1);
             nl.build(&p.x, &p, &dom);
             let mut seen = std::collections::HashSet::new();

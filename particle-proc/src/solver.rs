@@ -473,6 +473,12 @@ impl DriftChunk<'_> {
     }
 }
 
+/// An empty neighbour list for the scheme of `cfg` (Verlet's pass reads grouped pairs).
+fn list_for(cfg: &Config, skin: f64) -> NeighborList {
+    let nl = NeighborList::new(skin);
+    if cfg.scheme == Scheme::Verlet { nl.with_pair_groups() } else { nl }
+}
+
 /// `x` moved back into `[0, l)` (periodic); one shift for the steps of a drift.
 #[inline(always)]
 fn wrap(x: f64, l: f64) -> f64 {
@@ -568,7 +574,7 @@ impl Dem {
         Ok(Self {
             law,
             hydro,
-            nl: NeighborList::new(skin),
+            nl: list_for(&cfg, skin),
             gaps: Vec::new(),
             gap_builds: 0,
             springs: Springs { dt: f64::NAN, ..Default::default() },
@@ -1028,7 +1034,7 @@ impl Dem {
                 }
             }
             if verlet {
-                this.verlet_rows(s, dt, &out);
+                this.verlet_slab(s, dt, &out);
             } else {
                 // SAFETY: written in phase 0 (by this task or, for phase 1, by its neighbours)
                 let v_max = both.iter().map(|&sl| unsafe { *out.v2.at(sl) }).fold(0.0, f64::max).sqrt();
@@ -1538,7 +1544,7 @@ impl Dem {
         self.mobility = self.n_contacts.iter().zip(&self.kin).map(|(&n, k)| slip_mobility(n, k.slip_mass)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
         // are summed in the same order; derived per-entry data follows from it
-        self.nl = NeighborList::new(self.cfg.skin * self.cfg.d_p);
+        self.nl = list_for(&self.cfg, self.cfg.skin * self.cfg.d_p);
         if let Some(x_ref) = x_ref {
             let (nl, p, dom) = (&mut self.nl, &self.p, self.cfg.domain);
             self.pool.install(|| nl.build_at_reference(&x_ref, p, &dom));
