@@ -9,9 +9,12 @@
 //! 2. A settled bed of the paper's parameters: collisions only, and the full EL3 model with
 //!    interpolation, bed surface and deposition every coupling step.
 //!
-//! Run: `CARGO_TARGET_DIR=/work/target-dem cargo bench -p particle-proc --bench dem -- [n] [anchor|bed] [t1|t2]`.
+//! 3. `build`: the neighbour-list build alone on the anchor box (ns per particle).
+//!
+//! Run: `CARGO_TARGET_DIR=/work/target-dem cargo bench -p particle-proc --bench dem -- [n] [anchor|bed|build] [t1|t2]`.
 
 use particle_proc::bedgen::{Rng, generate};
+use particle_proc::neighbor::NeighborList;
 use particle_proc::params::ParticleParams;
 use particle_proc::particles::Particles;
 use particle_proc::role::ParticleRole;
@@ -150,6 +153,26 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
     Split { best_block: Some((n * block) as f64 / best), ..split_of(&dem, wall, cpu, (n * steps) as f64, 0.0) }
 }
 
+/// The neighbour-list build alone (the `neighbours` column, per build): the anchor box after its
+/// warm-up, built `reps` times on one thread; mean and fastest ns per particle.
+fn list_builds(n: usize, reps: usize) -> (f64, f64) {
+    let mut dem = lammps_box(n, false, 1, "verlet");
+    for _ in 0..100 {
+        dem.step(1e-4, &FluidSource::None).expect("warm-up");
+    }
+    let (p, dom) = (dem.particles(), dem.cfg.domain);
+    let mut nl = NeighborList::new(dem.cfg.skin * dem.cfg.d_p).with_pair_groups();
+    let (mut total, mut best) = (0.0, f64::INFINITY);
+    for _ in 0..reps {
+        let t = Instant::now();
+        dem.install(|| nl.build(&p.x, p, &dom));
+        let s = t.elapsed().as_secs_f64();
+        (total, best) = (total + s, best.min(s));
+    }
+    let per = 1e9 / p.len() as f64;
+    (total / reps as f64 * per, best * per)
+}
+
 fn bed_params(threads: usize, n: usize) -> ParticleParams {
     let mut p = particle_proc::verify::bed::bed_params(n);
     p.threads = threads;
@@ -212,6 +235,11 @@ fn main() {
     // arguments: [n] [anchor|bed] [t1|t2] [impulse|verlet] [normal|friction] [b<N>] (all by default)
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let n: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(20);
+    if args.iter().any(|a| a == "build") {
+        let (mean, best) = list_builds(n, 50);
+        println!("neighbour-list build, anchor fcc n={n}, 1 thread: {mean:.1} ns per particle (fastest {best:.1})");
+        return;
+    }
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
     println!(
         "| case | threads | particle-steps/s | best 100-step block | per CPU-second | contacts / listed pairs per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
