@@ -204,6 +204,14 @@ impl ContactSum {
     }
 }
 
+/// The contact sums of one particle in the velocity-Verlet scheme: force and touching contacts
+/// (32 bytes; the overlaps go to the step's sums directly).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ForceSum {
+    pub force: V3,
+    pub n_contacts: u32,
+}
+
 /// What one contact gives in the velocity-Verlet scheme: the force on `i` (−force on `j`) and
 /// the torques on both.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

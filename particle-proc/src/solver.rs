@@ -23,7 +23,7 @@
 //! 1 and N threads give bit-identical trajectories; reductions are exact (integer sums,
 //! maxima, first indices).
 
-use crate::contact::{Body, ContactLaw, ContactSum, Pair, PairImpulse, Spring, TurnSum, damping_ratio};
+use crate::contact::{Body, ContactLaw, ContactSum, ForceSum, Pair, PairImpulse, Spring, TurnSum, damping_ratio};
 use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
 use crate::error::{DemError, StepError};
 use crate::hydro::{C_M, Hydro, HydroForce, Sample};
@@ -74,6 +74,28 @@ struct Inertia {
 struct Motion {
     acc: V3,
     alpha: V3,
+}
+
+/// The [`Motion`] of every particle, a and α in arrays of their own: α is read and written
+/// only with rotation (a step then moves 48 bytes less per particle without it).
+#[derive(Debug, Clone, Default)]
+struct Motions {
+    acc: Vec<V3>,
+    alpha: Vec<V3>,
+}
+
+impl Motions {
+    fn zeros(n: usize) -> Self {
+        Self { acc: vec![[0.0; 3]; n], alpha: vec![[0.0; 3]; n] }
+    }
+
+    fn get(&self, i: usize) -> Motion {
+        Motion { acc: self.acc[i], alpha: self.alpha[i] }
+    }
+
+    fn set(&mut self, i: usize, m: Motion) {
+        (self.acc[i], self.alpha[i]) = (m.acc, m.alpha);
+    }
 }
 
 /// Forces of one particle kept for the hydrodynamic terms, maintained only when one is on
@@ -179,14 +201,19 @@ struct CloseOut {
     w: Shared<V3>,
     hstate: Shared<HydroState>,
     acc: Shared<ContactSum>,
+    /// The Verlet scheme's sums instead of `acc`.
+    forces: Shared<ForceSum>,
     turns: Shared<TurnSum>,
-    motion: Shared<Motion>,
+    acc_lin: Shared<V3>,
+    acc_ang: Shared<V3>,
     n_contacts: Shared<u32>,
     mobility: Shared<f64>,
     /// Per slab: largest squared speed, first non-finite velocity, the step's sums.
     v2: Shared<f64>,
     bad: Shared<Option<usize>>,
     sums: Shared<ForceSummary>,
+    /// Per slab, the Verlet pass's overlaps (its task's pairs and walls).
+    pass_sums: Shared<ForceSummary>,
 }
 
 /// The step's largest speed, first non-finite velocity and sums.
@@ -203,7 +230,10 @@ const WALLS: u32 = u32::MAX;
 /// Per-step buffers, kept between steps so that a step allocates nothing.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
+    /// Contact sums per particle: of the impulse scheme, or of the Verlet scheme (`forces`);
+    /// the other is empty.
     contacts: Vec<ContactSum>,
+    forces: Vec<ForceSum>,
     /// Their angular part (written only by laws with tangential or rolling terms).
     turns: Vec<TurnSum>,
     /// Candidates of the force pass per slab, recorded by the impulse pass.
@@ -212,6 +242,7 @@ struct Scratch {
     slab_v2: Vec<f64>,
     slab_bad: Vec<Option<usize>>,
     slab_sums: Vec<ForceSummary>,
+    pass_sums: Vec<ForceSummary>,
     /// Hydrodynamic terms at the end of the step (all zero without hydrodynamics).
     hydro: Vec<HydroForce>,
 }
@@ -254,7 +285,7 @@ pub struct Dem {
     inertia: Vec<f64>,
     /// The diameter when all particles have one (the pair loops then need no diameters).
     uniform_d: Option<f64>,
-    motion: Vec<Motion>,
+    motion: Motions,
     hstate: Vec<HydroState>,
     /// Touching contacts of each particle at the end of the last step.
     n_contacts: Vec<u32>,
@@ -308,12 +339,17 @@ fn slip_mobility(n_contacts: u32, slip_mass: f64) -> f64 {
 impl ForceSummary {
     /// Adds particle `i`'s sums (`limit`: `collision.max_overlap`).
     #[inline(always)]
-    fn add(&mut self, i: usize, c: &ContactSum, torque_held: bool, limit: f64) {
+    fn add(&mut self, i: usize, c: &ContactSum, limit: f64) {
         self.contacts += c.n_contacts as u64;
-        self.max_overlap = max(self.max_overlap, c.max_overlap);
-        self.torque_held += torque_held as u64;
-        if c.max_overlap > limit && self.first_over.is_none() {
-            self.first_over = Some((i, c.max_overlap));
+        self.overlap(i, c.max_overlap, limit);
+    }
+
+    /// Counts an overlap `ov` of particle `i` (relative; `limit`: `collision.max_overlap`).
+    #[inline(always)]
+    fn overlap(&mut self, i: usize, ov: f64, limit: f64) {
+        self.max_overlap = max(self.max_overlap, ov);
+        if ov > limit {
+            self.first_over = worst(self.first_over, Some((i, ov)));
         }
     }
 
@@ -323,8 +359,19 @@ impl ForceSummary {
             contacts: a.contacts + b.contacts,
             max_overlap: a.max_overlap.max(b.max_overlap),
             torque_held: a.torque_held + b.torque_held,
-            first_over: [a.first_over, b.first_over].into_iter().flatten().min_by_key(|f| f.0),
+            first_over: worst(a.first_over, b.first_over),
         }
+    }
+}
+
+/// Of two particles above the overlap limit, the one of smaller index, with the larger of the
+/// overlaps when both are one particle (the contacts of a particle may be counted in parts):
+/// an order-free reduction.
+fn worst(a: Option<(usize, f64)>, b: Option<(usize, f64)>) -> Option<(usize, f64)> {
+    match (a, b) {
+        (Some(a), Some(b)) if a.0 == b.0 => Some((a.0, a.1.max(b.1))),
+        (Some(a), Some(b)) => Some(if a.0 < b.0 { a } else { b }),
+        _ => a.or(b),
     }
 }
 
@@ -412,7 +459,7 @@ struct DriftChunk<'a> {
 /// What the drift reads besides its chunk; `check`: test the displacement since the list's
 /// build.
 struct DriftContext<'a> {
-    motion: &'a [Motion],
+    motion: &'a Motions,
     fixed: &'a [bool],
     nl: &'a NeighborList,
     dom: Domain,
@@ -432,7 +479,8 @@ impl DriftChunk<'_> {
         // instructions)
         let (dom, dt, rotation, check) = (cx.dom, cx.dt, cx.rotation, cx.check);
         let n = self.x.len();
-        let (fixed, motion) = (&cx.fixed[self.first..self.first + n], &cx.motion[self.first..self.first + n]);
+        let part = self.first..self.first + n;
+        let (fixed, acc, alpha) = (&cx.fixed[part.clone()], &cx.motion.acc[part.clone()], &cx.motion.alpha[part]);
         // one length for the loop below (no bounds checks in it)
         assert!(self.v.len() == n && self.w.len() == n);
         assert!((VERLET || self.x_old.len() == n) && (!HYDRO || (self.v_pred.len() == n && self.w_pred.len() == n)));
@@ -448,7 +496,8 @@ impl DriftChunk<'_> {
                 }
                 continue;
             }
-            let (v, w, m) = (&mut self.v[k], &mut self.w[k], &motion[k]);
+            let (v, w) = (&mut self.v[k], &mut self.w[k]);
+            let m = &Motion { acc: acc[k], alpha: if rotation { alpha[k] } else { [0.0; 3] } };
             let dx = axpy(scale(*v, dt), 0.5 * dt * dt, m.acc);
             res.2 = res.2.max(dot(dx, dx));
             let mut xn = add(*x, dx);
@@ -570,6 +619,7 @@ impl Dem {
             })
             .collect();
         let skin = cfg.skin * cfg.d_p;
+        let verlet = cfg.scheme == Scheme::Verlet;
         let uniform_d = particles.d.first().copied().filter(|d0| particles.d.iter().all(|d| d == d0));
         Ok(Self {
             law,
@@ -579,12 +629,14 @@ impl Dem {
             gap_builds: 0,
             springs: Springs { dt: f64::NAN, ..Default::default() },
             scratch: Scratch {
-                contacts: vec![ContactSum::default(); n],
+                contacts: vec![ContactSum::default(); if verlet { 0 } else { n }],
+                forces: vec![ForceSum::default(); if verlet { n } else { 0 }],
                 turns: vec![TurnSum::default(); n],
                 cands: Vec::new(),
                 slab_v2: Vec::new(),
                 slab_bad: Vec::new(),
                 slab_sums: Vec::new(),
+                pass_sums: Vec::new(),
                 hydro: vec![HydroForce::default(); n],
             },
             pool: std::sync::Arc::new(pool),
@@ -592,7 +644,7 @@ impl Dem {
             mass_phys,
             inertia,
             uniform_d,
-            motion: vec![Motion::default(); n],
+            motion: Motions::zeros(n),
             hstate: vec![HydroState::default(); n],
             n_contacts: vec![0; n],
             mobility: vec![0.0; n],
@@ -987,15 +1039,17 @@ impl Dem {
             std::mem::take(&mut self.scratch),
         );
         let slabs = self.nl.slabs();
+        let verlet = self.cfg.scheme == Scheme::Verlet;
         // the passes below index these by particle without bounds checks (`Shared::at`)
         let n = self.p.len();
         let per_particle = [
             self.p.v.len(),
             self.p.omega.len(),
             hstate.len(),
-            sc.contacts.len(),
+            if verlet { sc.forces.len() } else { sc.contacts.len() },
             sc.turns.len(),
-            motion.len(),
+            motion.acc.len(),
+            motion.alpha.len(),
             n_contacts.len(),
             mobility.len(),
         ];
@@ -1003,23 +1057,27 @@ impl Dem {
         sc.slab_v2.resize(slabs, 0.0);
         sc.slab_bad.resize(slabs, None);
         sc.slab_sums.resize(slabs, ForceSummary::default());
+        sc.pass_sums.clear();
+        sc.pass_sums.resize(slabs, ForceSummary::default());
         let out = CloseOut {
             v: Shared::new(&mut self.p.v),
             w: Shared::new(&mut self.p.omega),
             hstate: Shared::new(&mut hstate),
             acc: Shared::new(&mut sc.contacts),
+            forces: Shared::new(&mut sc.forces),
             turns: Shared::new(&mut sc.turns),
-            motion: Shared::new(&mut motion),
+            acc_lin: Shared::new(&mut motion.acc),
+            acc_ang: Shared::new(&mut motion.alpha),
             n_contacts: Shared::new(&mut n_contacts),
             mobility: Shared::new(&mut mobility),
             v2: Shared::new(&mut sc.slab_v2),
             bad: Shared::new(&mut sc.slab_bad),
             sums: Shared::new(&mut sc.slab_sums),
+            pass_sums: Shared::new(&mut sc.pass_sums),
         };
         let this = &*self;
         let (cands, hydro) = (&sc.cands, &sc.hydro);
         let dt = this.springs.dt;
-        let verlet = this.cfg.scheme == Scheme::Verlet;
         let m = &this.cfg.model;
         let flags = Flags {
             rotation: m.rotation,
@@ -1050,7 +1108,12 @@ impl Dem {
         let summary = StepSummary {
             v_max: sc.slab_v2.iter().cloned().fold(0.0, f64::max).sqrt(),
             bad: sc.slab_bad.iter().flatten().min().copied(),
-            forces: sc.slab_sums.iter().copied().fold(ForceSummary::default(), ForceSummary::merge),
+            forces: sc
+                .slab_sums
+                .iter()
+                .chain(&sc.pass_sums)
+                .copied()
+                .fold(ForceSummary::default(), ForceSummary::merge),
         };
         (self.motion, self.hstate, self.n_contacts, self.mobility, self.scratch) =
             (motion, hstate, n_contacts, mobility, sc);
@@ -1086,7 +1149,7 @@ impl Dem {
         let half = kick.map(|dt| 0.5 * dt);
         for &i in &self.nl.order()[self.nl.rows(sl)] {
             let i = i as usize;
-            let m = self.finish_particle::<HYDRO>(i, hydro, flags, out, &mut sum);
+            let m = self.finish_particle::<VERLET, HYDRO>(i, hydro, flags, out, &mut sum);
             if VERLET {
                 // the closing half kick with the new accelerations
                 speeds.add(i, self.kick(i, half, &m, out));
@@ -1170,7 +1233,7 @@ impl Dem {
     /// tangential or rolling terms, its slip mobility; clears its contact sums for the next
     /// step, and adds its part of the step's sums to `sum`.
     #[inline(always)]
-    fn finish_particle<const HYDRO: bool>(
+    fn finish_particle<const VERLET: bool, const HYDRO: bool>(
         &self,
         i: usize,
         hydro: &[HydroForce],
@@ -1179,29 +1242,40 @@ impl Dem {
         sum: &mut ForceSummary,
     ) -> Motion {
         let (Flags { rotation: rot, turning, .. }, hydro_on) = (f, HYDRO);
-        // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it
-        let (c, tu, hs) = unsafe { (out.acc.at(i), out.turns.at(i), out.hstate.at(i)) };
+        // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it;
+        // its sums are taken (cleared for the next step)
+        let (force, n_contacts) = if VERLET {
+            let c = std::mem::take(unsafe { out.forces.at(i) });
+            sum.contacts += c.n_contacts as u64; // its overlaps are in the pass's sums
+            (c.force, c.n_contacts)
+        } else {
+            let c = std::mem::take(unsafe { out.acc.at(i) });
+            sum.add(i, &c, self.cfg.max_overlap);
+            (c.force, c.n_contacts)
+        };
+        let (tu, hs) = unsafe { (out.turns.at(i), out.hstate.at(i)) };
         let torque = if turning { std::mem::take(tu).torque } else { [0.0; 3] };
         let h = if hydro_on { hydro[i] } else { HydroForce::default() };
         let (f, t) = if hydro_on {
-            (hs.fc, hs.tc, hs.fh, hs.th, hs.ffb) = (c.force, torque, h.force, h.torque, h.feedback);
-            (add(c.force, h.force), add(torque, h.torque))
+            (hs.fc, hs.tc, hs.fh, hs.th, hs.ffb) = (force, torque, h.force, h.torque, h.feedback);
+            sum.torque_held += h.torque_held as u64;
+            (add(force, h.force), add(torque, h.torque))
         } else {
-            (c.force, torque)
+            (force, torque)
         };
         let fixed = self.p.fixed[i];
         let k = &self.kin[i];
         let m = accelerations(f, t, fixed, rot, k);
         unsafe {
-            *out.motion.at(i) = m;
-            *out.n_contacts.at(i) = c.n_contacts;
+            *out.acc_lin.at(i) = m.acc;
+            if rot {
+                *out.acc_ang.at(i) = m.alpha;
+            }
+            *out.n_contacts.at(i) = n_contacts;
             if turning {
-                *out.mobility.at(i) = slip_mobility(c.n_contacts, k.slip_mass);
+                *out.mobility.at(i) = slip_mobility(n_contacts, k.slip_mass);
             }
         }
-        sum.add(i, c, hydro_on && h.torque_held, self.cfg.max_overlap);
-        // cleared for the next step's sums
-        *c = ContactSum::default();
         m
     }
 
@@ -1227,11 +1301,12 @@ impl Dem {
         let mut sc = std::mem::take(&mut self.scratch);
         let this = &*self;
         this.pool.install(|| {
-            (&mut sc.contacts, &mut sc.hydro).into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(i, (c, h))| {
-                *c = ContactSum::default();
+            sc.hydro.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, h)| {
                 *h = this.hydro_at(fluid, i, this.p.x[i], this.p.v[i], this.p.omega[i]);
             })
         });
+        sc.contacts.fill(ContactSum::default());
+        sc.forces.fill(ForceSum::default());
         self.scratch = sc;
         self.v_max = self.close_step(None, None).v_max;
         self.primed = true;
@@ -1259,7 +1334,7 @@ impl Dem {
             let st = &mut self.hstate[i];
             (st.fh, st.th, st.ffb) = (h.force, h.torque, h.feedback);
             let (f, t) = (add(st.fc, h.force), add(st.tc, h.torque));
-            self.motion[i] = accelerations(f, t, self.p.fixed[i], rot, &self.kin[i]);
+            self.motion.set(i, accelerations(f, t, self.p.fixed[i], rot, &self.kin[i]));
         }
     }
 
@@ -1476,7 +1551,8 @@ impl Dem {
         b.extend_from_slice(&self.steps.to_le_bytes());
         b.extend_from_slice(&self.torque_held_total.to_le_bytes());
         b.push(self.primed as u8);
-        for ((m, d), nc) in self.motion.iter().zip(&self.hstate).zip(&self.n_contacts) {
+        for (i, (d, nc)) in self.hstate.iter().zip(&self.n_contacts).enumerate() {
+            let m = self.motion.get(i);
             for v in [m.acc, m.alpha, d.fc, d.tc, d.fh, d.th, d.ffb, d.fb_impulse] {
                 for c in v {
                     b.extend_from_slice(&c.to_le_bytes());
@@ -1521,14 +1597,14 @@ impl Dem {
         self.steps = f(0).to_bits();
         self.torque_held_total = f(0).to_bits();
         let primed = rest[24] != 0;
-        for i in 0..self.motion.len() {
+        for i in 0..self.hstate.len() {
             let mut v = [[0.0; 3]; 8];
             for (k, c) in v.iter_mut().flatten().enumerate() {
                 // the primed flag byte before the first particle
                 *c = f((i == 0 && k == 0) as usize);
             }
             let [acc, alpha, fc, tc, fh, th, ffb, fb_impulse] = v;
-            self.motion[i] = Motion { acc, alpha };
+            self.motion.set(i, Motion { acc, alpha });
             self.hstate[i] = HydroState { fc, tc, fh, th, ffb, fb_impulse };
             self.n_contacts[i] = f(0) as u32;
         }
@@ -1601,6 +1677,66 @@ mod tests {
         }
         assert!(rebuilt_a.len() >= 2 && rebuilt_a == rebuilt_b, "rebuilds {rebuilt_a:?} vs {rebuilt_b:?}");
         assert!(a.stats.contacts > 0 && state_bits(&a) == state_bits(&b), "restart differs");
+    }
+
+    /// The touching contacts of the mobile sides (pairs and walls) and the largest overlap of
+    /// each mobile particle, relative to the smaller diameter, counted over all pairs at the
+    /// current positions.
+    fn direct_count(dem: &Dem) -> (u64, Vec<f64>) {
+        let (p, dom) = (&dem.p, &dem.cfg.domain);
+        let (mut contacts, mut ov) = (0, vec![0.0f64; p.len()]);
+        for i in 0..p.len() {
+            let ri = 0.5 * p.d[i];
+            for w in [p.x[i][2] - dom.z0, dom.z1 - p.x[i][2]] {
+                if w < ri && !p.fixed[i] {
+                    (contacts, ov[i]) = (contacts + 1, ov[i].max((ri - w) / p.d[i]));
+                }
+            }
+            for j in i + 1..p.len() {
+                let (dist, reach) = (norm(min_image(p.x[i], p.x[j], dom.lx, dom.ly)), ri + 0.5 * p.d[j]);
+                if dist < reach {
+                    let o = (reach - dist) / p.d[i].min(p.d[j]);
+                    for m in [i, j].into_iter().filter(|&m| !p.fixed[m]) {
+                        (contacts, ov[m]) = (contacts + 1, ov[m].max(o));
+                    }
+                }
+            }
+        }
+        (contacts, ov)
+    }
+
+    /// The step's counters are those of a direct count at the end of the step, and the overlap
+    /// stop names the first particle above the limit with its largest overlap, in both schemes:
+    /// a dense box with walls and every ninth particle fixed, on 2 threads (the contacts of a
+    /// particle are summed in two slabs' tasks). Overlaps within 10⁻¹² (the reach is summed
+    /// in another order here).
+    #[test]
+    fn step_counters_and_the_overlap_stop_match_a_direct_count() {
+        for scheme in ["impulse", "verlet"] {
+            let b = dense_box(2, scheme);
+            let (cfg, mut parts) = (b.cfg.clone(), b.into_particles());
+            for k in (0..parts.len()).step_by(9) {
+                (parts.fixed[k], parts.v[k]) = (true, [0.0; 3]);
+            }
+            let mut dem = Dem::new(cfg, parts).expect("box");
+            let dt = dem.cfg.dt;
+            for _ in 0..60 {
+                dem.step(dt, &FluidSource::None).expect("box step");
+            }
+            let (contacts, ov) = direct_count(&dem);
+            let max = ov.iter().cloned().fold(0.0, f64::max);
+            assert!(contacts > 100 && dem.stats.contacts == contacts, "{scheme}: {} vs {contacts}", dem.stats.contacts);
+            assert!((dem.stats.max_overlap - max).abs() <= 1e-12 * max, "{scheme}: {} vs {max}", dem.stats.max_overlap);
+            // a limit below the largest overlaps: the next steps stop
+            let limit = 0.5 * max;
+            dem.cfg.max_overlap = limit;
+            let e = (0..20).find_map(|_| dem.step(dt, &FluidSource::None).err()).expect("an overlap stop");
+            let (_, ov) = direct_count(&dem);
+            let first = ov.iter().position(|&o| o > limit).expect("a particle above the limit");
+            let above = ov.iter().filter(|&&o| o > limit).count();
+            assert!(above >= 2 && e.quantity == "overlap" && e.index == first, "{scheme}: {e:?}, expected {first}");
+            assert!((e.value - ov[first]).abs() <= 1e-12 * ov[first], "{scheme}: {} vs {}", e.value, ov[first]);
+        }
     }
 
     /// Positions outside the periodic box are moved into it (the pair passes' image shortcut

@@ -12,8 +12,8 @@
 //! [`ContactLaw::force`]: crate::contact::ContactLaw::force
 //! [`PairGroups`]: crate::neighbor::PairGroups
 
-use super::{CloseOut, Dem};
-use crate::contact::{Body, ContactSum};
+use super::{CloseOut, Dem, ForceSummary};
+use crate::contact::{Body, ForceSum};
 use crate::neighbor::{Sides, min_image};
 use crate::vec3::*;
 
@@ -21,18 +21,18 @@ use crate::vec3::*;
 /// in a buffer of this length on the stack, then evaluated.
 const BATCH: usize = 256;
 
-/// Adds a contact's force `f` and relative overlap `ov` to a particle's sums.
+/// Adds a contact's force `f` to a particle's sums.
 #[inline(always)]
-fn add_contact(a: &mut ContactSum, f: V3, ov: f64) {
+fn add_contact(a: &mut ForceSum, f: V3) {
     a.force = add(a.force, f);
     a.n_contacts += 1;
-    a.max_overlap = max(a.max_overlap, ov);
 }
 
 impl Dem {
     /// The Verlet pass over the pairs and walls of slab `s` (run by the closing phases of
     /// [`Dem::close_step`]): the forces and torques of every touching listed pair and wall at
-    /// the current positions and (half-step) velocities into the sums of `out`.
+    /// the current positions and (half-step) velocities into the sums of `out`, their overlaps
+    /// into the slab's pass sums.
     pub(super) fn verlet_slab(&self, s: usize, dt: f64, out: &CloseOut) {
         let dt = (dt, 1.0 / dt);
         match (self.law.tangential || self.law.rolling_on, self.uniform_d.is_some()) {
@@ -50,20 +50,23 @@ impl Dem {
         let groups = nl.pair_groups().expect("the Verlet scheme's list has pair groups");
         // the list's pairs index these arrays (`Dem::verlet_group`)
         assert!(nl.built_for(p.len()) && [p.x.len(), p.d.len(), p.fixed.len()].iter().all(|&l| l == p.len()));
+        let mut sum = ForceSummary::default();
         for (g, range) in groups.groups(s) {
             let pairs = (&groups.pairs()[range.clone()], &groups.entries()[range]);
             match (g.wrap, g.sides) {
-                (false, Sides::Both) => self.verlet_group::<TAN, UNI, false, true, true>(pairs, dt, out),
-                (false, Sides::Row) => self.verlet_group::<TAN, UNI, false, true, false>(pairs, dt, out),
-                (false, Sides::Partner) => self.verlet_group::<TAN, UNI, false, false, true>(pairs, dt, out),
-                (true, Sides::Both) => self.verlet_group::<TAN, UNI, true, true, true>(pairs, dt, out),
-                (true, Sides::Row) => self.verlet_group::<TAN, UNI, true, true, false>(pairs, dt, out),
-                (true, Sides::Partner) => self.verlet_group::<TAN, UNI, true, false, true>(pairs, dt, out),
+                (false, Sides::Both) => self.verlet_group::<TAN, UNI, false, true, true>(pairs, dt, out, &mut sum),
+                (false, Sides::Row) => self.verlet_group::<TAN, UNI, false, true, false>(pairs, dt, out, &mut sum),
+                (false, Sides::Partner) => self.verlet_group::<TAN, UNI, false, false, true>(pairs, dt, out, &mut sum),
+                (true, Sides::Both) => self.verlet_group::<TAN, UNI, true, true, true>(pairs, dt, out, &mut sum),
+                (true, Sides::Row) => self.verlet_group::<TAN, UNI, true, true, false>(pairs, dt, out, &mut sum),
+                (true, Sides::Partner) => self.verlet_group::<TAN, UNI, true, false, true>(pairs, dt, out, &mut sum),
             }
         }
         for &i in groups.walls(s) {
-            self.verlet_walls::<TAN>(i as usize, dt, out);
+            self.verlet_walls::<TAN>(i as usize, dt, out, &mut sum);
         }
+        // SAFETY: slab s's entry, written by this task only
+        unsafe { *out.pass_sums.at(s) = sum };
     }
 
     /// The pairs `(i, j)` of one group with their list entries: `WRAP`, partners may be in
@@ -75,6 +78,7 @@ impl Dem {
         (pairs, entries): (&[[u32; 2]], &[u32]),
         dt: (f64, f64),
         out: &CloseOut,
+        sum: &mut ForceSummary,
     ) {
         let (x, d, dom) = (&self.p.x[..], &self.p.d[..], &self.cfg.domain);
         let reach_uni = self.uniform_d.unwrap_or(0.0);
@@ -101,7 +105,7 @@ impl Dem {
                 let (i, j) = (i as usize, j as usize);
                 let (r, reach) = separation(i, j);
                 let e = if self.springs.uniform.is_some() { 0 } else { entries[b * BATCH + k] as usize };
-                self.verlet_pair::<TAN, I, J>(i, j, e, r, reach, dt, out);
+                self.verlet_pair::<TAN, I, J>(i, j, e, r, reach, dt, out, sum);
             }
         }
     }
@@ -116,7 +120,7 @@ impl Dem {
 
     /// The touching pair `i`, `j` (entry `e`) at separation `r`, |r| < `reach`, over a step
     /// `dt` (with its reciprocal): its force and torques into the sums of the mobile sides
-    /// (`I`: `i`, `J`: `j`).
+    /// (`I`: `i`, `J`: `j`), its overlap into the pass's `sum`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn verlet_pair<const TAN: bool, const I: bool, const J: bool>(
@@ -128,6 +132,7 @@ impl Dem {
         reach: f64,
         dt: (f64, f64),
         out: &CloseOut,
+        sum: &mut ForceSummary,
     ) {
         let d = &self.p.d;
         // SAFETY: i and j are particles (listed pairs; asserted by `verlet_slab_of`)
@@ -137,18 +142,20 @@ impl Dem {
         let roll = || (self.i_red(i, j), di * dj / (2.0 * (di + dj)));
         let bodies = || (self.body_in(i, ri, out), self.body_in(j, rj, out));
         let c = self.law.force::<TAN>(r, dist, reach - dist, self.pair_spring(e, i, j), roll, bodies, dt);
-        let ov = (reach - dist) / di.min(dj);
+        let (ov, limit) = ((reach - dist) / di.min(dj), self.cfg.max_overlap);
         // SAFETY: i and j are particles of this slab or the next one (the colouring)
         unsafe {
             if I {
-                add_contact(out.acc.at(i), c.force, ov);
+                sum.overlap(i, ov, limit);
+                add_contact(out.forces.at(i), c.force);
                 if TAN {
                     let t = out.turns.at(i);
                     t.torque = add(t.torque, c.torque_i);
                 }
             }
             if J {
-                add_contact(out.acc.at(j), scale(c.force, -1.0), ov);
+                sum.overlap(j, ov, limit);
+                add_contact(out.forces.at(j), scale(c.force, -1.0));
                 if TAN {
                     let t = out.turns.at(j);
                     t.torque = add(t.torque, c.torque_j);
@@ -159,7 +166,7 @@ impl Dem {
 
     /// The walls touching the mobile particle `i`, into its sums.
     #[inline(never)]
-    fn verlet_walls<const TAN: bool>(&self, i: usize, dt: (f64, f64), out: &CloseOut) {
+    fn verlet_walls<const TAN: bool>(&self, i: usize, dt: (f64, f64), out: &CloseOut, sum: &mut ForceSummary) {
         let dom = &self.cfg.domain;
         let (ri, zi) = (0.5 * self.p.d[i], self.p.x[i][2]);
         let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
@@ -169,9 +176,10 @@ impl Dem {
             if dist < ri {
                 let bodies = || (self.body_in(i, ri, out), wall);
                 let c = self.law.force::<TAN>([0.0, 0.0, w], dist, ri - dist, self.wall_spring(i), roll, bodies, dt);
+                sum.overlap(i, (ri - dist) / self.p.d[i], self.cfg.max_overlap);
                 // SAFETY: i is a particle of this slab (the colouring)
                 unsafe {
-                    add_contact(out.acc.at(i), c.force, (ri - dist) / self.p.d[i]);
+                    add_contact(out.forces.at(i), c.force);
                     if TAN {
                         let t = out.turns.at(i);
                         t.torque = add(t.torque, c.torque_i);
