@@ -120,6 +120,8 @@ pub struct StepStats {
     pub max_overlap: f64,
     pub torque_held: u64,
     pub neighbor_builds: u64,
+    /// The step's drift ran inside the Verlet pass (see [`Dem::step`]).
+    pub drift_in_pass: bool,
 }
 
 /// Accumulated wall time per phase of [`Dem::step`].
@@ -152,6 +154,15 @@ struct Shared<T> {
     len: usize,
 }
 
+// A copy is another handle on the same data (a loop takes one into a local, so that the
+// compiler need not reload the pointer after each store through another).
+impl<T> Clone for Shared<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Shared<T> {}
+
 // SAFETY: the coloured passes give every element one writer at a time (see `at`).
 unsafe impl<T: Send> Send for Shared<T> {}
 unsafe impl<T: Send> Sync for Shared<T> {}
@@ -172,6 +183,20 @@ impl<T> Shared<T> {
         debug_assert!(i < self.len);
         // SAFETY: in bounds and exclusive by the caller's contract
         unsafe { &mut *self.ptr.add(i) }
+    }
+
+    /// Element `i` by value.
+    ///
+    /// # Safety
+    /// As [`Shared::at`].
+    #[inline(always)]
+    unsafe fn get(&self, i: usize) -> T
+    where
+        T: Copy,
+    {
+        debug_assert!(i < self.len);
+        // SAFETY: in bounds and without a concurrent writer by the caller's contract
+        unsafe { *self.ptr.add(i) }
     }
 
     /// # Safety
@@ -197,6 +222,9 @@ struct ImpulseOut {
 /// Where the closing passes of a step write ([`Dem::close_step`]): particle data by the
 /// colouring, per-slab results by the slab's task.
 struct CloseOut {
+    /// Positions: read by the pair passes, written by the Verlet scheme's drift in phase 0
+    /// when it runs inside the pass ([`Dem::drift_slab`]).
+    x: Shared<V3>,
     v: Shared<V3>,
     w: Shared<V3>,
     hstate: Shared<HydroState>,
@@ -214,6 +242,10 @@ struct CloseOut {
     sums: Shared<ForceSummary>,
     /// Per slab, the Verlet pass's overlaps (its task's pairs and walls).
     pass_sums: Shared<ForceSummary>,
+    /// Per slab, with the Verlet scheme: the largest squared displacement the next drift will
+    /// make, and that of a drift inside the pass with its first particle outside the domain.
+    next2: Shared<f64>,
+    drift: Shared<(Option<usize>, f64)>,
 }
 
 /// The step's largest speed, first non-finite velocity and sums.
@@ -222,6 +254,11 @@ struct StepSummary {
     v_max: f64,
     bad: Option<usize>,
     forces: ForceSummary,
+    /// Verlet: the largest displacement of the next drift (at this step's length).
+    next_move: f64,
+    /// A drift inside the pass: its first particle outside the domain, largest squared
+    /// displacement.
+    drift: (Option<usize>, f64),
 }
 
 /// Candidate entry standing for the walls of its particle.
@@ -243,6 +280,8 @@ struct Scratch {
     slab_bad: Vec<Option<usize>>,
     slab_sums: Vec<ForceSummary>,
     pass_sums: Vec<ForceSummary>,
+    slab_next2: Vec<f64>,
+    slab_drift: Vec<(Option<usize>, f64)>,
     /// Hydrodynamic terms at the end of the step (all zero without hydrodynamics).
     hydro: Vec<HydroForce>,
 }
@@ -298,11 +337,17 @@ pub struct Dem {
     primed: bool,
     /// The largest displacement of a particle in the last drift (guesses the next one's).
     last_move: f64,
+    /// Verlet: the step length of the last step and the largest displacement the next drift
+    /// makes at that length (`None` before a first step, after priming or a restore).
+    next_move: Option<(f64, f64)>,
     /// Largest speed of a mobile particle after the last velocity update.
     v_max: f64,
     /// The impulse pass records the force pass's candidates for speeds up to this factor times
     /// the last `v_max` (2; 0 makes every force pass scan all rows).
     candidate_speed_factor: f64,
+    /// Verlet without hydrodynamic terms: drift inside the pass where the motion bounds allow
+    /// (true; false drifts in a pass of its own every step).
+    drift_in_pass: bool,
     pub time: f64,
     pub steps: u64,
     pub stats: StepStats,
@@ -409,6 +454,8 @@ struct Flags {
 struct Speeds {
     v2: f64,
     first_bad: Option<usize>,
+    /// Verlet: the largest squared displacement of the next drift.
+    next2: f64,
 }
 
 impl Speeds {
@@ -424,7 +471,7 @@ impl Speeds {
     /// Slab `sl`'s entries of `out` have no other writer (the slab's task).
     unsafe fn store(self, sl: usize, out: &CloseOut) {
         // SAFETY: by the caller's contract
-        unsafe { (*out.v2.at(sl), *out.bad.at(sl)) = (self.v2, self.first_bad) };
+        unsafe { (*out.v2.at(sl), *out.bad.at(sl), *out.next2.at(sl)) = (self.v2, self.first_bad, self.next2) };
     }
 }
 
@@ -443,6 +490,34 @@ fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64, rotation: bool) {
     if rotation {
         *w = axpy(*w, h, m.alpha);
     }
+}
+
+/// The displacement `Δt v + ½Δt² a` of a drift (one definition: the bound on the next drift's
+/// motion computed at the end of a step is its exact value).
+#[inline(always)]
+fn drift_step(v: V3, a: V3, dt: f64) -> V3 {
+    axpy(scale(v, dt), 0.5 * dt * dt, a)
+}
+
+/// The drift of one mobile particle: `x += Δt v + ½Δt² a` wrapped into the box, with `VERLET`
+/// the opening half kick; returns the squared displacement and whether the new position is
+/// finite and inside the domain.
+#[inline(always)]
+fn drift_particle<const VERLET: bool>(
+    (x, v, w): (&mut V3, &mut V3, &mut V3),
+    m: &Motion,
+    dt: f64,
+    dom: &Domain,
+    rotation: bool,
+) -> (f64, bool) {
+    let dx = drift_step(*v, m.acc, dt);
+    let mut xn = add(*x, dx);
+    (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
+    *x = xn;
+    if VERLET {
+        half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
+    }
+    (dot(dx, dx), xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1)
 }
 
 /// One chunk of particles (`first..first + x.len()`) of the drift in [`Dem::step`].
@@ -498,24 +573,17 @@ impl DriftChunk<'_> {
             }
             let (v, w) = (&mut self.v[k], &mut self.w[k]);
             let m = &Motion { acc: acc[k], alpha: if rotation { alpha[k] } else { [0.0; 3] } };
-            let dx = axpy(scale(*v, dt), 0.5 * dt * dt, m.acc);
-            res.2 = res.2.max(dot(dx, dx));
-            let mut xn = add(*x, dx);
-            (xn[0], xn[1]) = (wrap(xn[0], dom.lx), wrap(xn[1], dom.ly));
-            *x = xn;
             if HYDRO {
                 self.v_pred[k] = axpy(*v, dt, m.acc);
                 self.w_pred[k] = if rotation { axpy(*w, dt, m.alpha) } else { [0.0; 3] };
             }
-            if VERLET {
-                half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
-            }
-            let inside = xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1;
+            let (dx2, inside) = drift_particle::<VERLET>((x, v, w), m, dt, &dom, rotation);
+            res.2 = res.2.max(dx2);
             if !inside && res.0.is_none() {
                 res.0 = Some(i);
             }
             if check {
-                res.1 |= cx.nl.displaced(i, xn, &dom);
+                res.1 |= cx.nl.displaced(i, *x, &dom);
             }
         }
         res
@@ -539,7 +607,14 @@ fn wrap(x: f64, l: f64) -> f64 {
         return x;
     };
     // rounding can land on l itself; far outside (a non-finite or huge drift): the full remainder
-    if (0.0..l).contains(&y) { y } else { y.rem_euclid(l) % l }
+    if (0.0..l).contains(&y) { y } else { wrap_far(y, l) }
+}
+
+/// [`wrap`]'s rare case, out of line (the drift loops keep their values in registers).
+#[cold]
+#[inline(never)]
+fn wrap_far(y: f64, l: f64) -> f64 {
+    y.rem_euclid(l) % l
 }
 
 impl Dem {
@@ -637,6 +712,8 @@ impl Dem {
                 slab_bad: Vec::new(),
                 slab_sums: Vec::new(),
                 pass_sums: Vec::new(),
+                slab_next2: Vec::new(),
+                slab_drift: Vec::new(),
                 hydro: vec![HydroForce::default(); n],
             },
             pool: std::sync::Arc::new(pool),
@@ -653,8 +730,10 @@ impl Dem {
             w_pred: particles.omega.clone(),
             primed: false,
             last_move: 0.0,
+            next_move: None,
             v_max: 0.0,
             candidate_speed_factor: 2.0,
+            drift_in_pass: true,
             time: 0.0,
             steps: 0,
             stats: StepStats::default(),
@@ -906,7 +985,8 @@ impl Dem {
     #[inline(always)]
     fn force_walls(&self, i: usize, dt: f64, v_max: f64, out: &CloseOut) {
         let (p, dom) = (&self.p, &self.cfg.domain);
-        let (ri, zi) = (0.5 * p.d[i], p.x[i][2]);
+        // SAFETY: i is a particle of this slab (positions are not written in this pass)
+        let (ri, zi) = (0.5 * p.d[i], unsafe { out.x.get(i)[2] });
         // SAFETY: particle of this slab
         let (ai, vi) = unsafe { (out.acc.at(i), *out.v.at(i)) };
         for w in [dom.z0 - zi, dom.z1 - zi] {
@@ -930,7 +1010,8 @@ impl Dem {
         if g >= reach_add * (2.0 * reach + reach_add) {
             return;
         }
-        let r = min_image(p.x[i], p.x[j], dom.lx, dom.ly);
+        // SAFETY: particles of this slab or the next (positions are not written in this pass)
+        let r = unsafe { min_image(out.x.get(i), out.x.get(j), dom.lx, dom.ly) };
         // SAFETY: i and j are particles of this slab or the next one
         let v_ij = unsafe { sub(*out.v.at(i), *out.v.at(j)) };
         if g >= 0.0 && dot(v_ij, r) <= 0.0 {
@@ -1030,8 +1111,11 @@ impl Dem {
     /// its rows, when no other task adds to them. The speed bound of a slab's rows is the
     /// largest speed in the two slabs; the force pass visits the recorded candidates when
     /// `recorded` is the speed they were recorded for and the bound is within it.
-    fn close_step(&mut self, update: Option<f64>, recorded: Option<f64>) -> StepSummary {
-        let (mut motion, mut hstate, mut n_contacts, mut mobility, mut sc) = (
+    fn close_step(&mut self, update: Option<f64>, recorded: Option<f64>, drift: Option<f64>) -> StepSummary {
+        // (the particle count before the positions are taken out)
+        let n = self.p.len();
+        let (mut x, mut motion, mut hstate, mut n_contacts, mut mobility, mut sc) = (
+            std::mem::take(&mut self.p.x),
             std::mem::take(&mut self.motion),
             std::mem::take(&mut self.hstate),
             std::mem::take(&mut self.n_contacts),
@@ -1041,8 +1125,8 @@ impl Dem {
         let slabs = self.nl.slabs();
         let verlet = self.cfg.scheme == Scheme::Verlet;
         // the passes below index these by particle without bounds checks (`Shared::at`)
-        let n = self.p.len();
         let per_particle = [
+            x.len(),
             self.p.v.len(),
             self.p.omega.len(),
             hstate.len(),
@@ -1059,7 +1143,10 @@ impl Dem {
         sc.slab_sums.resize(slabs, ForceSummary::default());
         sc.pass_sums.clear();
         sc.pass_sums.resize(slabs, ForceSummary::default());
+        sc.slab_next2.resize(slabs, 0.0);
+        sc.slab_drift.resize(slabs, (None, 0.0));
         let out = CloseOut {
+            x: Shared::new(&mut x),
             v: Shared::new(&mut self.p.v),
             w: Shared::new(&mut self.p.omega),
             hstate: Shared::new(&mut hstate),
@@ -1074,6 +1161,8 @@ impl Dem {
             bad: Shared::new(&mut sc.slab_bad),
             sums: Shared::new(&mut sc.slab_sums),
             pass_sums: Shared::new(&mut sc.pass_sums),
+            next2: Shared::new(&mut sc.slab_next2),
+            drift: Shared::new(&mut sc.slab_drift),
         };
         let this = &*self;
         let (cands, hydro) = (&sc.cands, &sc.hydro);
@@ -1086,9 +1175,14 @@ impl Dem {
         };
         this.nl.coloured(&this.pool, |s| {
             let both = if slabs == 1 { &[s][..] } else { &[s, (s + 1) % slabs][..] };
-            if s % 2 == 0 && !verlet {
+            if s % 2 == 0 {
                 for &sl in both {
-                    this.velocity_slab(sl, update, hydro, &out);
+                    if let Some(dt) = drift {
+                        this.drift_slab(sl, dt, &out);
+                    }
+                    if !verlet {
+                        this.velocity_slab(sl, update, hydro, &out);
+                    }
                 }
             }
             if verlet {
@@ -1114,9 +1208,11 @@ impl Dem {
                 .chain(&sc.pass_sums)
                 .copied()
                 .fold(ForceSummary::default(), ForceSummary::merge),
+            next_move: sc.slab_next2.iter().cloned().fold(0.0, f64::max).sqrt(),
+            drift: sc.slab_drift.iter().fold((None, 0.0), |a, b| (first(a.0, b.0), a.1.max(b.1))),
         };
-        (self.motion, self.hstate, self.n_contacts, self.mobility, self.scratch) =
-            (motion, hstate, n_contacts, mobility, sc);
+        (self.p.x, self.motion, self.hstate, self.n_contacts, self.mobility, self.scratch) =
+            (x, motion, hstate, n_contacts, mobility, sc);
         summary
     }
 
@@ -1151,8 +1247,13 @@ impl Dem {
             let i = i as usize;
             let m = self.finish_particle::<VERLET, HYDRO>(i, hydro, flags, out, &mut sum);
             if VERLET {
-                // the closing half kick with the new accelerations
-                speeds.add(i, self.kick(i, half, &m, out));
+                // the closing half kick with the new accelerations, and the next drift's move
+                let (speed, v) = self.kick(i, half, &m, out);
+                speeds.add(i, speed);
+                if let (Some(dt), Some(v)) = (kick, v) {
+                    let dx = drift_step(v, m.acc, dt);
+                    speeds.next2 = max(speeds.next2, dot(dx, dx));
+                }
             }
         }
         // SAFETY: slab sl's entries: written by this task only
@@ -1217,16 +1318,47 @@ impl Dem {
     /// accelerations `m` (nothing with `h = None` or when fixed); its squared speed and whether
     /// it is finite.
     #[inline(always)]
-    fn kick(&self, i: usize, h: Option<f64>, m: &Motion, out: &CloseOut) -> (f64, bool) {
+    fn kick(&self, i: usize, h: Option<f64>, m: &Motion, out: &CloseOut) -> ((f64, bool), Option<V3>) {
         if self.p.fixed[i] {
-            return (0.0, true);
+            return ((0.0, true), None);
         }
         // SAFETY: particle i of a slab this task finishes (phase 1)
         let (v, w) = unsafe { (out.v.at(i), out.w.at(i)) };
         if let Some(h) = h {
             half_kick(v, w, m, h, self.cfg.model.rotation);
         }
-        speed_check(v, w, self.cfg.model.rotation)
+        (speed_check(v, w, self.cfg.model.rotation), Some(*v))
+    }
+
+    /// The drift of slab `sl`'s particles (Verlet, without hydrodynamic terms) inside the
+    /// pass: phase 0 of [`Dem::close_step`] moves slabs s and s + 1 before the rows of s, which
+    /// read them (s − 1's rows, which read s as well, run in phase 1). Stores the slab's first
+    /// particle outside the domain or not finite and its largest squared displacement.
+    #[inline(never)]
+    fn drift_slab(&self, sl: usize, dt: f64, out: &CloseOut) {
+        let (dom, rotation) = (self.cfg.domain, self.cfg.model.rotation);
+        // handles and slices in locals: the stores below cannot change them
+        let (x, v, w, acc, alpha) = (out.x, out.v, out.w, out.acc_lin, out.acc_ang);
+        let (order, fixed) = (&self.nl.order()[self.nl.rows(sl)], &self.p.fixed[..]);
+        let mut res = (None, 0.0f64);
+        for &i in order {
+            let i = i as usize;
+            if fixed[i] {
+                continue;
+            }
+            // SAFETY: particle i of a slab this task drifts in phase 0, before any row reads it
+            let (xvw, m) = unsafe {
+                let alpha = if rotation { alpha.get(i) } else { [0.0; 3] };
+                ((x.at(i), v.at(i), w.at(i)), Motion { acc: acc.get(i), alpha })
+            };
+            let (dx2, inside) = drift_particle::<true>(xvw, &m, dt, &dom, rotation);
+            res.1 = res.1.max(dx2);
+            if !inside && res.0.is_none() {
+                res.0 = Some(i);
+            }
+        }
+        // SAFETY: slab sl's entry, written by this task only
+        unsafe { *out.drift.at(sl) = res };
     }
 
     /// Stores the end-of-step forces of particle `i`, its a, α (also returned) and, with
@@ -1308,7 +1440,8 @@ impl Dem {
         sc.contacts.fill(ContactSum::default());
         sc.forces.fill(ForceSum::default());
         self.scratch = sc;
-        self.v_max = self.close_step(None, None).v_max;
+        self.v_max = self.close_step(None, None, None).v_max;
+        self.next_move = None;
         self.primed = true;
     }
 
@@ -1341,7 +1474,10 @@ impl Dem {
     /// One DEM step of length `dt`, run inside the solver's thread pool: drift, neighbour list,
     /// hydrodynamic terms (when enabled), contact impulses (coloured pair pass, reading the
     /// start-of-step velocities), velocity update in place, forces for the next drift (coloured
-    /// pair pass over the candidates the impulse pass recorded) and accelerations.
+    /// pair pass over the candidates the impulse pass recorded) and accelerations. The Verlet
+    /// scheme without hydrodynamic terms drifts inside its pair pass (phase 0, each slab just
+    /// before the rows that read it) on the steps where the motion since the list's build plus
+    /// a bound on this step's cannot require a new list.
     pub fn step(&mut self, dt: f64, fluid: &FluidSource<'_>) -> Result<(), StepError> {
         self.steps_with(1, dt, fluid, |_| {})
     }
@@ -1377,7 +1513,17 @@ impl Dem {
         // whether one moved far enough for a new neighbour list
         let hydro_on = self.cfg.model.hydrodynamic();
         let verlet = self.cfg.scheme == Scheme::Verlet;
-        let (left, displaced, step_move, checked) = {
+        // a Verlet step without hydrodynamic terms drifts inside the pass when no particle can
+        // move far enough for a new list: by the bound on the motion since the build and this
+        // step's largest displacement, known exactly from the last step's end at this length
+        let fused = verlet
+            && self.drift_in_pass
+            && !hydro_on
+            && self.nl.built_for(self.p.len())
+            && self.next_move.is_some_and(|(h, m)| h.to_bits() == dt.to_bits() && !self.nl.may_be_displaced(m));
+        let (left, displaced, step_move, checked) = if fused {
+            (None, false, 0.0, true)
+        } else {
             let (motion, fixed, nl) = (&self.motion, &self.p.fixed, &self.nl);
             let listed = nl.built_for(fixed.len());
             // the exact displacement test only where the bound on the motion since the build
@@ -1410,20 +1556,8 @@ impl Dem {
             });
             (left, displaced, step_move, check)
         };
-        // the bound on the motion since the build (unknown after a particle left or is not
-        // finite: the drift moved the others all the same)
-        self.last_move = step_move.sqrt();
-        self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
-        if let Some(i) = left {
-            let x = self.p.x[i];
-            let (quantity, value) =
-                if x.iter().all(|c| c.is_finite()) { ("z", x[2]) } else { ("x", x[0] + x[1] + x[2]) };
-            return Err(StepError {
-                index: i,
-                quantity,
-                value,
-                message: format!("particle left the domain ({}, {}) or is not finite", dom.z0, dom.z1),
-            });
+        if !fused {
+            self.drifted(left, step_move)?;
         }
         let t0 = std::time::Instant::now();
         // 2. neighbours: rebuilt when a particle moved more than half the skin since the last
@@ -1470,7 +1604,11 @@ impl Dem {
         self.scratch = sc;
         // 5. velocity update, forces for the next drift, accelerations (Verlet: the forces and
         // the closing half kick)
-        let closed = self.close_step(Some(dt), (!verlet).then_some(v_bound));
+        let closed = self.close_step(Some(dt), (!verlet).then_some(v_bound), fused.then_some(dt));
+        self.next_move = verlet.then_some((dt, closed.next_move));
+        if fused {
+            self.drifted(closed.drift.0, closed.drift.1)?;
+        }
         let (summary, bad) = (closed.forces, closed.bad);
         self.v_max = closed.v_max;
         let t3 = std::time::Instant::now();
@@ -1484,6 +1622,7 @@ impl Dem {
             max_overlap: summary.max_overlap,
             torque_held: summary.torque_held,
             neighbor_builds: self.nl.builds,
+            drift_in_pass: fused,
         };
         self.torque_held_total += summary.torque_held;
         self.time += dt;
@@ -1505,6 +1644,23 @@ impl Dem {
             });
         }
         Ok(())
+    }
+
+    /// After a drift whose largest squared displacement was `step_move`: the bound on the
+    /// motion since the build (unknown after a particle left or is not finite: the drift moved
+    /// the others all the same), and the error for the first particle that `left`.
+    fn drifted(&mut self, left: Option<usize>, step_move: f64) -> Result<(), StepError> {
+        self.last_move = step_move.sqrt();
+        self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
+        let Some(i) = left else { return Ok(()) };
+        let (x, dom) = (self.p.x[i], self.cfg.domain);
+        let (quantity, value) = if x.iter().all(|c| c.is_finite()) { ("z", x[2]) } else { ("x", x[0] + x[1] + x[2]) };
+        Err(StepError {
+            index: i,
+            quantity,
+            value,
+            message: format!("particle left the domain ({}, {}) or is not finite", dom.z0, dom.z1),
+        })
     }
 
     /// The feedback impulse per particle since the last call, divided by `dt`: the mean
@@ -1616,7 +1772,7 @@ impl Dem {
         for x in &mut self.p.x {
             (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
         }
-        self.primed = primed;
+        (self.primed, self.next_move) = (primed, None);
         self.mobility = self.n_contacts.iter().zip(&self.kin).map(|(&n, k)| slip_mobility(n, k.slip_mass)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
         // are summed in the same order; derived per-entry data follows from it
@@ -1652,6 +1808,29 @@ mod tests {
         let (recorded, full) = (run(2.0), run(0.0));
         assert!(recorded.1 > 0, "the box has contacts");
         assert!(recorded == full, "candidate pass and full scan differ");
+    }
+
+    /// The drift inside the Verlet pass and in a pass of its own give the same run bit for
+    /// bit, with the neighbour rebuilds on the same steps; most steps drift inside the pass.
+    #[test]
+    fn drift_inside_the_verlet_pass_changes_nothing() {
+        let run = |inside: bool| {
+            let mut dem = dense_box(2, "verlet");
+            dem.drift_in_pass = inside;
+            let dt = dem.cfg.dt;
+            let (mut rebuilt, mut in_pass) = (Vec::new(), 0);
+            for k in 0..400 {
+                let nb = dem.nl.builds;
+                dem.step(dt, &FluidSource::None).expect("box step");
+                (dem.nl.builds > nb).then(|| rebuilt.push(k));
+                in_pass += dem.stats.drift_in_pass as usize;
+            }
+            (state_bits(&dem), rebuilt, in_pass)
+        };
+        let ((a, ra, na), (b, rb, nb)) = (run(true), run(false));
+        assert!(ra.len() >= 2 && ra == rb, "rebuilds {ra:?} vs {rb:?}");
+        assert!(na > 200 && nb == 0, "steps drifting in the pass: {na}, {nb}");
+        assert!(a == b, "the runs differ");
     }
 
     /// A Verlet run restored from a checkpoint continues bit for bit, with its neighbour

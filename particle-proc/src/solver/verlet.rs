@@ -49,7 +49,8 @@ impl Dem {
         let (p, nl) = (&self.p, &self.nl);
         let groups = nl.pair_groups().expect("the Verlet scheme's list has pair groups");
         // the list's pairs index these arrays (`Dem::verlet_group`)
-        assert!(nl.built_for(p.len()) && [p.x.len(), p.d.len(), p.fixed.len()].iter().all(|&l| l == p.len()));
+        let n = out.x.len; // (the particles' positions are in `out` during the pass)
+        assert!(nl.built_for(n) && [p.d.len(), p.fixed.len()].iter().all(|&l| l == n));
         let mut sum = ForceSummary::default();
         for (g, range) in groups.groups(s) {
             let pairs = (&groups.pairs()[range.clone()], &groups.entries()[range]);
@@ -80,12 +81,13 @@ impl Dem {
         out: &CloseOut,
         sum: &mut ForceSummary,
     ) {
-        let (x, d, dom) = (&self.p.x[..], &self.p.d[..], &self.cfg.domain);
+        let (x, d, dom) = (out.x, &self.p.d[..], &self.cfg.domain);
         let reach_uni = self.uniform_d.unwrap_or(0.0);
         // SAFETY (the unchecked loads): the pairs were built for these particles (asserted by
-        // the caller), so they are particle indices
+        // the caller), so they are particle indices; their positions are not written in this
+        // phase (the colouring)
         let separation = |i: usize, j: usize| {
-            let (xi, xj) = unsafe { (*x.get_unchecked(i), *x.get_unchecked(j)) };
+            let (xi, xj) = unsafe { (x.get(i), x.get(j)) };
             let r = if WRAP { min_image(xi, xj, dom.lx, dom.ly) } else { sub(xj, xi) };
             let reach = if UNI { reach_uni } else { unsafe { 0.5 * (d.get_unchecked(i) + d.get_unchecked(j)) } };
             (r, reach)
@@ -168,7 +170,8 @@ impl Dem {
     #[inline(never)]
     fn verlet_walls<const TAN: bool>(&self, i: usize, dt: (f64, f64), out: &CloseOut, sum: &mut ForceSummary) {
         let dom = &self.cfg.domain;
-        let (ri, zi) = (0.5 * self.p.d[i], self.p.x[i][2]);
+        // SAFETY: i is a particle of this slab, not moved in this phase
+        let (ri, zi) = (0.5 * self.p.d[i], unsafe { out.x.get(i)[2] });
         let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
         let roll = || (self.inertia[i], ri);
         for w in [dom.z0 - zi, dom.z1 - zi] {
