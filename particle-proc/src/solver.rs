@@ -1810,6 +1810,19 @@ mod tests {
         assert!(recorded == full, "candidate pass and full scan differ");
     }
 
+    /// `steps` steps of `dem`: the steps with a neighbour rebuild, and how many drifted inside
+    /// the pass.
+    fn steps_noting_rebuilds(dem: &mut Dem, steps: usize) -> (Vec<usize>, usize) {
+        let (dt, mut rebuilt, mut in_pass) = (dem.cfg.dt, Vec::new(), 0);
+        for k in 0..steps {
+            let nb = dem.nl.builds;
+            dem.step(dt, &FluidSource::None).expect("box step");
+            (dem.nl.builds > nb).then(|| rebuilt.push(k));
+            in_pass += dem.stats.drift_in_pass as usize;
+        }
+        (rebuilt, in_pass)
+    }
+
     /// The drift inside the Verlet pass and in a pass of its own give the same run bit for
     /// bit, with the neighbour rebuilds on the same steps; most steps drift inside the pass.
     #[test]
@@ -1817,14 +1830,7 @@ mod tests {
         let run = |inside: bool| {
             let mut dem = dense_box(2, "verlet");
             dem.drift_in_pass = inside;
-            let dt = dem.cfg.dt;
-            let (mut rebuilt, mut in_pass) = (Vec::new(), 0);
-            for k in 0..400 {
-                let nb = dem.nl.builds;
-                dem.step(dt, &FluidSource::None).expect("box step");
-                (dem.nl.builds > nb).then(|| rebuilt.push(k));
-                in_pass += dem.stats.drift_in_pass as usize;
-            }
+            let (rebuilt, in_pass) = steps_noting_rebuilds(&mut dem, 400);
             (state_bits(&dem), rebuilt, in_pass)
         };
         let ((a, ra, na), (b, rb, nb)) = (run(true), run(false));
@@ -1846,14 +1852,7 @@ mod tests {
         let saved = a.state_bytes();
         let mut b = dense_box(1, "verlet");
         assert!(b.restore_bytes(&saved).expect("restore").is_empty());
-        let (mut rebuilt_a, mut rebuilt_b) = (Vec::new(), Vec::new());
-        for k in 0..200 {
-            let (na, nb) = (a.nl.builds, b.nl.builds);
-            a.step(dt, &FluidSource::None).expect("box step");
-            b.step(dt, &FluidSource::None).expect("box step");
-            (a.nl.builds > na).then(|| rebuilt_a.push(k));
-            (b.nl.builds > nb).then(|| rebuilt_b.push(k));
-        }
+        let ((rebuilt_a, _), (rebuilt_b, _)) = (steps_noting_rebuilds(&mut a, 200), steps_noting_rebuilds(&mut b, 200));
         assert!(rebuilt_a.len() >= 2 && rebuilt_a == rebuilt_b, "rebuilds {rebuilt_a:?} vs {rebuilt_b:?}");
         assert!(a.stats.contacts > 0 && state_bits(&a) == state_bits(&b), "restart differs");
     }
