@@ -232,6 +232,8 @@ struct CloseOut {
     /// The Verlet scheme's sums instead of `acc`.
     forces: Shared<ForceSum>,
     turns: Shared<TurnSum>,
+    /// The Verlet scheme's torque sums instead of `turns`.
+    torques: Shared<V3>,
     acc_lin: Shared<V3>,
     acc_ang: Shared<V3>,
     n_contacts: Shared<u32>,
@@ -271,8 +273,10 @@ struct Scratch {
     /// the other is empty.
     contacts: Vec<ContactSum>,
     forces: Vec<ForceSum>,
-    /// Their angular part (written only by laws with tangential or rolling terms).
+    /// Their angular part (written only by laws with tangential or rolling terms), of the
+    /// impulse scheme or of the Verlet scheme (`torques`); the other is empty.
     turns: Vec<TurnSum>,
+    torques: Vec<V3>,
     /// Candidates of the force pass per slab, recorded by the impulse pass.
     cands: Vec<Vec<(u32, u32)>>,
     /// Per slab: largest squared speed, first non-finite velocity and sums of the closing passes.
@@ -706,7 +710,8 @@ impl Dem {
             scratch: Scratch {
                 contacts: vec![ContactSum::default(); if verlet { 0 } else { n }],
                 forces: vec![ForceSum::default(); if verlet { n } else { 0 }],
-                turns: vec![TurnSum::default(); n],
+                turns: vec![TurnSum::default(); if verlet { 0 } else { n }],
+                torques: vec![[0.0; 3]; if verlet { n } else { 0 }],
                 cands: Vec::new(),
                 slab_v2: Vec::new(),
                 slab_bad: Vec::new(),
@@ -1051,8 +1056,14 @@ impl Dem {
     /// Contact constants of neighbour-list entry `e` (pair `i`, `j`).
     #[inline(always)]
     fn pair_spring(&self, e: usize, i: usize, j: usize) -> Spring {
+        self.spring_of(e, self.p.fixed[i] || self.p.fixed[j])
+    }
+
+    /// Contact constants of neighbour-list entry `e`, a pair with a fixed particle or not.
+    #[inline(always)]
+    fn spring_of(&self, e: usize, with_fixed: bool) -> Spring {
         match &self.springs.uniform {
-            Some(u) => u[(self.p.fixed[i] || self.p.fixed[j]) as usize],
+            Some(u) => u[with_fixed as usize],
             None => self.springs.entry[e],
         }
     }
@@ -1131,7 +1142,7 @@ impl Dem {
             self.p.omega.len(),
             hstate.len(),
             if verlet { sc.forces.len() } else { sc.contacts.len() },
-            sc.turns.len(),
+            if verlet { sc.torques.len() } else { sc.turns.len() },
             motion.acc.len(),
             motion.alpha.len(),
             n_contacts.len(),
@@ -1153,6 +1164,7 @@ impl Dem {
             acc: Shared::new(&mut sc.contacts),
             forces: Shared::new(&mut sc.forces),
             turns: Shared::new(&mut sc.turns),
+            torques: Shared::new(&mut sc.torques),
             acc_lin: Shared::new(&mut motion.acc),
             acc_ang: Shared::new(&mut motion.alpha),
             n_contacts: Shared::new(&mut n_contacts),
@@ -1385,8 +1397,12 @@ impl Dem {
             sum.add(i, &c, self.cfg.max_overlap);
             (c.force, c.n_contacts)
         };
-        let (tu, hs) = unsafe { (out.turns.at(i), out.hstate.at(i)) };
-        let torque = if turning { std::mem::take(tu).torque } else { [0.0; 3] };
+        let torque = match (turning, VERLET) {
+            (false, _) => [0.0; 3],
+            (true, true) => std::mem::take(unsafe { out.torques.at(i) }),
+            (true, false) => std::mem::take(unsafe { out.turns.at(i) }).torque,
+        };
+        let hs = unsafe { out.hstate.at(i) };
         let h = if hydro_on { hydro[i] } else { HydroForce::default() };
         let (f, t) = if hydro_on {
             (hs.fc, hs.tc, hs.fh, hs.th, hs.ffb) = (force, torque, h.force, h.torque, h.feedback);
@@ -1439,6 +1455,8 @@ impl Dem {
         });
         sc.contacts.fill(ContactSum::default());
         sc.forces.fill(ForceSum::default());
+        sc.turns.fill(TurnSum::default());
+        sc.torques.fill([0.0; 3]);
         self.scratch = sc;
         self.v_max = self.close_step(None, None, None).v_max;
         self.next_move = None;

@@ -83,6 +83,8 @@ impl Dem {
     ) {
         let (x, d, dom) = (out.x, &self.p.d[..], &self.cfg.domain);
         let reach_uni = self.uniform_d.unwrap_or(0.0);
+        // (one diameter: the overlap relative to it by a product)
+        let inv_d_uni = 1.0 / reach_uni;
         // SAFETY (the unchecked loads): the pairs were built for these particles (asserted by
         // the caller), so they are particle indices; their positions are not written in this
         // phase (the colouring)
@@ -107,7 +109,7 @@ impl Dem {
                 let (i, j) = (i as usize, j as usize);
                 let (r, reach) = separation(i, j);
                 let e = if self.springs.uniform.is_some() { 0 } else { entries[b * BATCH + k] as usize };
-                self.verlet_pair::<TAN, I, J>(i, j, e, r, reach, dt, out, sum);
+                self.verlet_pair::<TAN, UNI, I, J>(i, j, e, (r, reach, inv_d_uni), dt, out, sum);
             }
         }
     }
@@ -122,16 +124,16 @@ impl Dem {
 
     /// The touching pair `i`, `j` (entry `e`) at separation `r`, |r| < `reach`, over a step
     /// `dt` (with its reciprocal): its force and torques into the sums of the mobile sides
-    /// (`I`: `i`, `J`: `j`), its overlap into the pass's `sum`.
+    /// (`I`: `i`, `J`: `j`), its overlap into the pass's `sum` (relative to the smaller
+    /// diameter; `UNI`: one diameter for all, its reciprocal `inv_d_uni`).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn verlet_pair<const TAN: bool, const I: bool, const J: bool>(
+    fn verlet_pair<const TAN: bool, const UNI: bool, const I: bool, const J: bool>(
         &self,
         i: usize,
         j: usize,
         e: usize,
-        r: V3,
-        reach: f64,
+        (r, reach, inv_d_uni): (V3, f64, f64),
         dt: (f64, f64),
         out: &CloseOut,
         sum: &mut ForceSummary,
@@ -143,24 +145,29 @@ impl Dem {
         let dist = dot(r, r).sqrt();
         let roll = || (self.i_red(i, j), di * dj / (2.0 * (di + dj)));
         let bodies = || (self.body_in(i, ri, out), self.body_in(j, rj, out));
-        let c = self.law.force::<TAN>(r, dist, reach - dist, self.pair_spring(e, i, j), roll, bodies, dt);
-        let (ov, limit) = ((reach - dist) / di.min(dj), self.cfg.max_overlap);
+        // (a group with one fixed side: the spring for a fixed partner)
+        let spring = self.spring_of(e, !(I && J));
+        let c = self.law.force::<TAN>(r, dist, reach - dist, spring, roll, bodies, dt);
+        let ov = (reach - dist) * if UNI { inv_d_uni } else { 1.0 / di.min(dj) };
+        sum.max_overlap = max(sum.max_overlap, ov);
+        if ov > self.cfg.max_overlap {
+            I.then(|| sum.overlap(i, ov, self.cfg.max_overlap));
+            J.then(|| sum.overlap(j, ov, self.cfg.max_overlap));
+        }
         // SAFETY: i and j are particles of this slab or the next one (the colouring)
         unsafe {
             if I {
-                sum.overlap(i, ov, limit);
                 add_contact(out.forces.at(i), c.force);
                 if TAN {
-                    let t = out.turns.at(i);
-                    t.torque = add(t.torque, c.torque_i);
+                    let t = out.torques.at(i);
+                    *t = add(*t, c.torque_i);
                 }
             }
             if J {
-                sum.overlap(j, ov, limit);
                 add_contact(out.forces.at(j), scale(c.force, -1.0));
                 if TAN {
-                    let t = out.turns.at(j);
-                    t.torque = add(t.torque, c.torque_j);
+                    let t = out.torques.at(j);
+                    *t = add(*t, c.torque_j);
                 }
             }
         }
@@ -184,8 +191,8 @@ impl Dem {
                 unsafe {
                     add_contact(out.forces.at(i), c.force);
                     if TAN {
-                        let t = out.turns.at(i);
-                        t.torque = add(t.torque, c.torque_i);
+                        let t = out.torques.at(i);
+                        *t = add(*t, c.torque_i);
                     }
                 }
             }
