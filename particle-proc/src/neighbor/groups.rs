@@ -71,7 +71,15 @@ impl PairGroups {
         let per_slab: Vec<SlabGroups> = (0..nl.slabs())
             .into_par_iter()
             .map(|s| {
-                let mut groups = vec![Vec::new(); GROUPS.len()];
+                // each group's size first (no growing vectors below)
+                let mut sizes = [0usize; GROUPS.len()];
+                for (k, kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
+                    let fixed_i = p.fixed[nl.order[k] as usize];
+                    for e in nl.row(k) {
+                        sizes[group_of(*kind, fixed_i, p.fixed[nl.list[e] as usize])] += 1;
+                    }
+                }
+                let mut groups: Vec<_> = sizes.iter().map(|&m| Vec::with_capacity(m)).collect();
                 let mut walls = Vec::new();
                 for (k, kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
                     let i = nl.order[k];
@@ -87,7 +95,13 @@ impl PairGroups {
                 (groups, walls)
             })
             .collect();
-        let mut g = Self { wall_start: vec![0], ..Default::default() };
+        let total = nl.pairs();
+        let mut g = Self {
+            wall_start: vec![0],
+            pairs: Vec::with_capacity(total),
+            entry: Vec::with_capacity(total),
+            ..Default::default()
+        };
         for (groups, walls) in per_slab {
             let mut starts = [0u32; GROUPS.len() + 1];
             for (k, group) in groups.iter().enumerate() {
