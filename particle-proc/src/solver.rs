@@ -614,11 +614,18 @@ fn wrap(x: f64, l: f64) -> f64 {
     if (0.0..l).contains(&y) { y } else { wrap_far(y, l) }
 }
 
-/// [`wrap`]'s rare case, out of line (the drift loops keep their values in registers).
-#[cold]
-#[inline(never)]
+/// [`wrap`]'s rare case without a library call (which would make the drift loops keep their
+/// values on the stack): the remainder by a floor, its rounding corrected; NaN stays NaN.
+#[inline(always)]
 fn wrap_far(y: f64, l: f64) -> f64 {
-    y.rem_euclid(l) % l
+    let r = y - l * (y / l).floor();
+    if r >= l {
+        r - l
+    } else if r < 0.0 {
+        r + l
+    } else {
+        r
+    }
 }
 
 impl Dem {
@@ -1933,6 +1940,20 @@ mod tests {
             assert!(above >= 2 && e.quantity == "overlap" && e.index == first, "{scheme}: {e:?}, expected {first}");
             assert!((e.value - ov[first]).abs() <= 1e-12 * ov[first], "{scheme}: {} vs {}", e.value, ov[first]);
         }
+    }
+
+    /// The periodic wrap lands in [0, l) for one shift, a rounding onto l and positions many
+    /// box lengths away; a non-finite coordinate stays non-finite (the drift then stops).
+    #[test]
+    fn wrap_lands_in_the_box() {
+        let l = 3.7;
+        for (x, want) in
+            [(1.2, 1.2), (-0.5, 3.2), (4.0, 0.3), (-1e-17, 0.0), (-5.0 * l - 0.25, l - 0.25), (7.0 * l + 0.5, 0.5)]
+        {
+            let y = wrap(x, l);
+            assert!((0.0..l).contains(&y) && (y - want).abs() < 1e-12, "wrap({x}) = {y}, want {want}");
+        }
+        assert!(wrap(f64::NAN, l).is_nan() && !wrap(f64::INFINITY, l).is_finite());
     }
 
     /// Positions outside the periodic box are moved into it (the pair passes' image shortcut
