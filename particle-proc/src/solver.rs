@@ -131,7 +131,8 @@ pub struct Timings {
     /// Both contact passes (impulses, then the forces for the next drift).
     pub contacts: std::time::Duration,
     pub hydro: std::time::Duration,
-    /// Drift, velocity update, accelerations and checks.
+    /// Drift, velocity update, accelerations and checks (a drift inside the Verlet pass is
+    /// counted under `contacts`, with the closing phase).
     pub integrate: std::time::Duration,
 }
 
@@ -283,6 +284,9 @@ struct Scratch {
     slab_v2: Vec<f64>,
     slab_bad: Vec<Option<usize>>,
     slab_sums: Vec<ForceSummary>,
+    /// Per slab: the overlaps of the Verlet pass, the largest squared displacement of the
+    /// next drift, and a drift inside the pass's first particle outside and largest squared
+    /// displacement ([`CloseOut`]).
     pass_sums: Vec<ForceSummary>,
     slab_next2: Vec<f64>,
     slab_drift: Vec<(Option<usize>, f64)>,
@@ -615,17 +619,20 @@ fn wrap(x: f64, l: f64) -> f64 {
 }
 
 /// [`wrap`]'s rare case without a library call (which would make the drift loops keep their
-/// values on the stack): the remainder by a floor, its rounding corrected; NaN stays NaN.
+/// values on the stack): the remainder by a floor, its rounding corrected once; beyond
+/// ~2⁵³ l, where the remainder is not exact (a blow-up), a point of the box; a non-finite
+/// result (from a non-finite or overflowing position) stays non-finite, so the drift stops.
 #[inline(always)]
 fn wrap_far(y: f64, l: f64) -> f64 {
     let r = y - l * (y / l).floor();
-    if r >= l {
+    let r = if r >= l {
         r - l
     } else if r < 0.0 {
         r + l
     } else {
         r
-    }
+    };
+    if (0.0..l).contains(&r) || !r.is_finite() { r } else { 0.0 }
 }
 
 impl Dem {
@@ -1128,8 +1135,10 @@ impl Dem {
     /// the velocities of both before its rows, and phase 1 (odd slabs) finishes both after
     /// its rows, when no other task adds to them. The speed bound of a slab's rows is the
     /// largest speed in the two slabs; the force pass visits the recorded candidates when
-    /// `recorded` is the speed they were recorded for and the bound is within it.
-    fn close_step(&mut self, update: Option<f64>, recorded: Option<f64>, drift: Option<f64>) -> StepSummary {
+    /// `recorded` is the speed they were recorded for and the bound is within it. With
+    /// `drift` (the Verlet scheme without hydrodynamic terms, a step `update`), phase 0 first
+    /// drifts both slabs ([`Dem::drift_slab`]).
+    fn close_step(&mut self, update: Option<f64>, recorded: Option<f64>, drift: bool) -> StepSummary {
         // (the particle count before the positions are taken out)
         let n = self.p.len();
         let (mut x, mut motion, mut hstate, mut n_contacts, mut mobility, mut sc) = (
@@ -1142,6 +1151,7 @@ impl Dem {
         );
         let slabs = self.nl.slabs();
         let verlet = self.cfg.scheme == Scheme::Verlet;
+        debug_assert!(!drift || (verlet && !self.cfg.model.hydrodynamic()), "a drift in the pass is Verlet's, dry");
         // the passes below index these by particle without bounds checks (`Shared::at`)
         let per_particle = [
             x.len(),
@@ -1162,6 +1172,7 @@ impl Dem {
         sc.pass_sums.clear();
         sc.pass_sums.resize(slabs, ForceSummary::default());
         sc.slab_next2.resize(slabs, 0.0);
+        sc.slab_drift.clear();
         sc.slab_drift.resize(slabs, (None, 0.0));
         let out = CloseOut {
             x: Shared::new(&mut x),
@@ -1196,7 +1207,7 @@ impl Dem {
             let both = if slabs == 1 { &[s][..] } else { &[s, (s + 1) % slabs][..] };
             if s % 2 == 0 {
                 for &sl in both {
-                    if let Some(dt) = drift {
+                    if let (true, Some(dt)) = (drift, update) {
                         this.drift_slab(sl, dt, &out);
                     }
                     if !verlet {
@@ -1465,7 +1476,7 @@ impl Dem {
         sc.turns.fill(TurnSum::default());
         sc.torques.fill([0.0; 3]);
         self.scratch = sc;
-        self.v_max = self.close_step(None, None, None).v_max;
+        self.v_max = self.close_step(None, None, false).v_max;
         self.next_move = None;
         self.primed = true;
     }
@@ -1478,6 +1489,7 @@ impl Dem {
         if !self.cfg.model.hydrodynamic() {
             return; // no term depends on the fluid
         }
+        self.next_move = None; // the accelerations change below
         let n = self.p.len();
         let this = &*self;
         let hs: Vec<HydroForce> = this.pool.install(|| {
@@ -1541,11 +1553,13 @@ impl Dem {
         // a Verlet step without hydrodynamic terms drifts inside the pass when no particle can
         // move far enough for a new list: by the bound on the motion since the build and this
         // step's largest displacement, known exactly from the last step's end at this length
+        // (taken: valid for this step only, and unknown if the step stops early)
+        let next_move = self.next_move.take();
         let fused = verlet
             && self.drift_in_pass
             && !hydro_on
             && self.nl.built_for(self.p.len())
-            && self.next_move.is_some_and(|(h, m)| h.to_bits() == dt.to_bits() && !self.nl.may_be_displaced(m));
+            && next_move.is_some_and(|(h, m)| h.to_bits() == dt.to_bits() && !self.nl.may_be_displaced(m));
         let (left, displaced, step_move, checked) = if fused {
             (None, false, 0.0, true)
         } else {
@@ -1629,17 +1643,20 @@ impl Dem {
         self.scratch = sc;
         // 5. velocity update, forces for the next drift, accelerations (Verlet: the forces and
         // the closing half kick)
-        let closed = self.close_step(Some(dt), (!verlet).then_some(v_bound), fused.then_some(dt));
-        self.next_move = verlet.then_some((dt, closed.next_move));
+        let closed = self.close_step(Some(dt), (!verlet).then_some(v_bound), fused);
+        self.v_max = closed.v_max;
         if fused {
+            // a particle outside the domain stops the step after its pass (the state is the
+            // step's end, its time and counters not advanced)
             self.drifted(closed.drift.0, closed.drift.1)?;
         }
+        self.next_move = verlet.then_some((dt, closed.next_move));
         let (summary, bad) = (closed.forces, closed.bad);
-        self.v_max = closed.v_max;
         let t3 = std::time::Instant::now();
         self.timings.neighbors += t1 - t0;
         self.timings.hydro += t2 - t1;
-        // the velocity update and accelerations run inside the force pass's phases
+        // the velocity update and accelerations (and a Verlet drift inside the pass) run inside
+        // the force pass's phases
         self.timings.contacts += t3 - t2;
         self.timings.integrate += t0 - t_start;
         self.stats = StepStats {
@@ -1815,7 +1832,7 @@ impl Dem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::verify::threads::{dense_box, state_bits};
+    use crate::verify::threads::{dense_box, dense_box_of, state_bits};
 
     /// The force pass over the candidates the impulse pass recorded and over every row give
     /// the same sums: a dense frictional box with walls, run both ways, is bit-identical.
@@ -1850,18 +1867,23 @@ mod tests {
 
     /// The drift inside the Verlet pass and in a pass of its own give the same run bit for
     /// bit, with the neighbour rebuilds on the same steps; most steps drift inside the pass.
+    /// Boxes of 2 and more slabs (phase 0 drifts both, or its own and the next; a valid box is
+    /// at least two cut-offs wide, so it has two slabs at least).
     #[test]
     fn drift_inside_the_verlet_pass_changes_nothing() {
-        let run = |inside: bool| {
-            let mut dem = dense_box(2, "verlet");
-            dem.drift_in_pass = inside;
-            let (rebuilt, in_pass) = steps_noting_rebuilds(&mut dem, 400);
-            (state_bits(&dem), rebuilt, in_pass)
-        };
-        let ((a, ra, na), (b, rb, nb)) = (run(true), run(false));
-        assert!(ra.len() >= 2 && ra == rb, "rebuilds {ra:?} vs {rb:?}");
-        assert!(na > 200 && nb == 0, "steps drifting in the pass: {na}, {nb}");
-        assert!(a == b, "the runs differ");
+        for (size, n, slabs) in [([3, 3], 63, 2), ([6, 7], 300, 4)] {
+            let run = |inside: bool| {
+                let mut dem = dense_box_of(2, "verlet", size, n);
+                dem.drift_in_pass = inside;
+                let (rebuilt, in_pass) = steps_noting_rebuilds(&mut dem, 400);
+                (state_bits(&dem), rebuilt, in_pass, dem.nl.slabs())
+            };
+            let ((a, ra, na, sa), (b, rb, nb, _)) = (run(true), run(false));
+            assert_eq!(sa, slabs, "{size:?}: slabs");
+            assert!(ra.len() >= 2 && ra == rb, "{size:?}: rebuilds {ra:?} vs {rb:?}");
+            assert!(na > 200 && nb == 0, "{size:?}: steps drifting in the pass: {na}, {nb}");
+            assert!(a == b, "{size:?}: the runs differ");
+        }
     }
 
     /// A Verlet run restored from a checkpoint continues bit for bit, with its neighbour
@@ -1954,6 +1976,9 @@ mod tests {
             assert!((0.0..l).contains(&y) && (y - want).abs() < 1e-12, "wrap({x}) = {y}, want {want}");
         }
         assert!(wrap(f64::NAN, l).is_nan() && !wrap(f64::INFINITY, l).is_finite());
+        for x in [1e17, -1e17, 3e300] {
+            assert!((0.0..l).contains(&wrap(x, l)), "wrap({x}) = {}", wrap(x, l));
+        }
     }
 
     /// Positions outside the periodic box are moved into it (the pair passes' image shortcut

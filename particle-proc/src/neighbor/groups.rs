@@ -150,7 +150,7 @@ mod tests {
     /// entry index; the walls are the mobile near-wall rows.
     #[test]
     fn groups_hold_every_entry_once_where_it_belongs() {
-        for l in [2.5, 7.0, 12.0] {
+        for l in [1.5, 2.5, 7.0, 12.0] {
             let (dom, p) = super::super::tests::random_box(l, 11, 5);
             let mut nl = NeighborList::new(0.1).with_pair_groups();
             nl.build(&p.x, &p, &dom);

@@ -86,8 +86,8 @@ impl Dem {
         // (one diameter: the overlap relative to it by a product)
         let inv_d_uni = 1.0 / reach_uni;
         // SAFETY (the unchecked loads): the pairs were built for these particles (asserted by
-        // the caller), so they are particle indices; their positions are not written in this
-        // phase (the colouring)
+        // the caller), so they are particle indices; no other task writes their positions in
+        // this phase (the colouring), and this task's drift of them came before
         let separation = |i: usize, j: usize| {
             let (xi, xj) = unsafe { (x.get(i), x.get(j)) };
             let r = if WRAP { min_image(xi, xj, dom.lx, dom.ly) } else { sub(xj, xi) };
@@ -148,7 +148,7 @@ impl Dem {
         // (a group with one fixed side: the spring for a fixed partner)
         let spring = self.spring_of(e, !(I && J));
         let c = self.law.force::<TAN>(r, dist, reach - dist, spring, roll, bodies, dt);
-        let ov = (reach - dist) * if UNI { inv_d_uni } else { 1.0 / di.min(dj) };
+        let ov = if UNI { (reach - dist) * inv_d_uni } else { (reach - dist) / di.min(dj) };
         sum.max_overlap = max(sum.max_overlap, ov);
         if ov > self.cfg.max_overlap {
             I.then(|| sum.overlap(i, ov, self.cfg.max_overlap));
@@ -177,7 +177,8 @@ impl Dem {
     #[inline(never)]
     fn verlet_walls<const TAN: bool>(&self, i: usize, dt: (f64, f64), out: &CloseOut, sum: &mut ForceSummary) {
         let dom = &self.cfg.domain;
-        // SAFETY: i is a particle of this slab, not moved in this phase
+        // SAFETY: i is a particle of this slab: no other task writes it in this phase (this
+        // task's drift came before)
         let (ri, zi) = (0.5 * self.p.d[i], unsafe { out.x.get(i)[2] });
         let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
         let roll = || (self.inertia[i], ri);

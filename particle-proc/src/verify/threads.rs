@@ -82,18 +82,23 @@ pub fn thread_rows() -> Vec<Row> {
 /// A dense dry box with friction, rolling resistance and both walls: 300 particles of
 /// diameters 0.9–1.0 d_p with random velocities in a 6 × 7 × 5 d_p box (e_n = 0.3, μ = 0.4).
 pub fn dense_box(threads: usize, scheme: &str) -> Dem {
+    dense_box_of(threads, scheme, [6, 7], 300)
+}
+
+/// [`dense_box`] of `nx × ny × 5` d_p with `n` particles in layers of `nx × ny`.
+pub fn dense_box_of(threads: usize, scheme: &str, [nx, ny]: [usize; 2], n: usize) -> Dem {
     let mut p = dry_params(0.3, 0.4);
     p.model.rolling = Some(true);
     p.collision.max_overlap = 0.5;
     p.time.scheme = scheme.into();
     p.threads = threads;
     let d = p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz) = (6.0 * d, 7.0 * d, 5.0 * d);
+    (p.bed.lx, p.bed.ly, p.bed.lz) = (nx as f64 * d, ny as f64 * d, 5.0 * d);
     let cfg = p.validate().expect("valid box");
     let mut rng = Rng::new(11);
     let mut parts = Particles::default();
-    for k in 0..300 {
-        let (i, j, l) = (k % 6, (k / 6) % 7, k / 42);
+    for k in 0..n {
+        let (i, j, l) = (k % nx, (k / nx) % ny, k / (nx * ny));
         let x = [(i as f64 + 0.5) * d, (j as f64 + 0.5) * d, (0.55 + 0.62 * l as f64) * d];
         parts.push(x, d * (0.9 + 0.1 * rng.uniform()), cfg.beta, false);
         parts.v[k] = [0, 1, 2].map(|_| rng.range(-1.0, 1.0));
