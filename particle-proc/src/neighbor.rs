@@ -146,12 +146,6 @@ impl NeighborList {
         &self.order
     }
 
-    /// Where each row starts in [`NeighborList::list`] (one more than rows: the end).
-    #[inline(always)]
-    pub fn row_starts(&self) -> &[u32] {
-        &self.row_start
-    }
-
     /// The partners of all rows, row after row; every entry is the index of a particle the list
     /// was built for (the pair loops index particle arrays with them unchecked), which is why
     /// the list is read-only outside this module.

@@ -248,7 +248,7 @@ struct CloseOut {
     /// Per slab, with the Verlet scheme: the largest squared displacement the next drift will
     /// make, and that of a drift inside the pass with its first particle outside the domain.
     next2: Shared<f64>,
-    drift: Shared<(Option<usize>, f64)>,
+    drift: Shared<Drifted>,
 }
 
 /// The step's largest speed, first non-finite velocity and sums.
@@ -261,7 +261,7 @@ struct StepSummary {
     next_move: f64,
     /// A drift inside the pass: its first particle outside the domain, largest squared
     /// displacement.
-    drift: (Option<usize>, f64),
+    drift: Drifted,
 }
 
 /// Candidate entry standing for the walls of its particle.
@@ -289,7 +289,7 @@ struct Scratch {
     /// displacement ([`CloseOut`]).
     pass_sums: Vec<ForceSummary>,
     slab_next2: Vec<f64>,
-    slab_drift: Vec<(Option<usize>, f64)>,
+    slab_drift: Vec<Drifted>,
     /// Hydrodynamic terms at the end of the step (all zero without hydrodynamics).
     hydro: Vec<HydroForce>,
 }
@@ -500,6 +500,30 @@ fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64, rotation: bool) {
     }
 }
 
+/// What a drift (or a part of one) found: the first particle outside the domain or not
+/// finite, and the largest squared displacement. Order-free to merge (first index, maximum).
+#[derive(Debug, Clone, Copy, Default)]
+struct Drifted {
+    left: Option<usize>,
+    move2: f64,
+}
+
+impl Drifted {
+    /// Particle `i` moved by `√dx2`, to a position inside the domain or not; particles come
+    /// in ascending index.
+    #[inline(always)]
+    fn note(&mut self, i: usize, (dx2, inside): (f64, bool)) {
+        self.move2 = self.move2.max(dx2);
+        if !inside && self.left.is_none() {
+            self.left = Some(i);
+        }
+    }
+
+    fn merge(a: Self, b: Self) -> Self {
+        Self { left: first(a.left, b.left), move2: a.move2.max(b.move2) }
+    }
+}
+
 /// The displacement `Δt v + ½Δt² a` of a drift (one definition: the bound on the next drift's
 /// motion computed at the end of a step is its exact value).
 #[inline(always)]
@@ -554,10 +578,9 @@ struct DriftContext<'a> {
 impl DriftChunk<'_> {
     /// `x_{n+1} = x_n + Δt v_n + ½Δt² a_n` (wrapped into the box), the start-of-step positions
     /// of the impulse scheme (`!VERLET`), the predictors v*, ω* of the hydrodynamic terms
-    /// (`HYDRO`) and the opening half kick of the Verlet scheme. Returns the first particle
-    /// outside the domain or not finite, whether one moved more than half the skin since the
-    /// build (when checked) and the largest squared displacement.
-    fn drift<const VERLET: bool, const HYDRO: bool>(self, cx: &DriftContext<'_>) -> (Option<usize>, bool, f64) {
+    /// (`HYDRO`) and the opening half kick of the Verlet scheme. Returns what it found and
+    /// whether a particle moved more than half the skin since the build (when checked).
+    fn drift<const VERLET: bool, const HYDRO: bool>(self, cx: &DriftContext<'_>) -> (Drifted, bool) {
         // a plain loop with the invariants in locals (a closure call per particle cost tens of
         // instructions)
         let (dom, dt, rotation, check) = (cx.dom, cx.dt, cx.rotation, cx.check);
@@ -567,7 +590,7 @@ impl DriftChunk<'_> {
         // one length for the loop below (no bounds checks in it)
         assert!(self.v.len() == n && self.w.len() == n);
         assert!((VERLET || self.x_old.len() == n) && (!HYDRO || (self.v_pred.len() == n && self.w_pred.len() == n)));
-        let mut res = (None, false, 0.0f64);
+        let (mut res, mut displaced) = (Drifted::default(), false);
         for (k, x) in self.x.iter_mut().enumerate() {
             let i = self.first + k;
             if !VERLET {
@@ -585,16 +608,12 @@ impl DriftChunk<'_> {
                 self.v_pred[k] = axpy(*v, dt, m.acc);
                 self.w_pred[k] = if rotation { axpy(*w, dt, m.alpha) } else { [0.0; 3] };
             }
-            let (dx2, inside) = drift_particle::<VERLET>((x, v, w), m, dt, &dom, rotation);
-            res.2 = res.2.max(dx2);
-            if !inside && res.0.is_none() {
-                res.0 = Some(i);
-            }
+            res.note(i, drift_particle::<VERLET>((x, v, w), m, dt, &dom, rotation));
             if check {
-                res.1 |= cx.nl.displaced(i, *x, &dom);
+                displaced |= cx.nl.displaced(i, *x, &dom);
             }
         }
-        res
+        (res, displaced)
     }
 }
 
@@ -1173,7 +1192,7 @@ impl Dem {
         sc.pass_sums.resize(slabs, ForceSummary::default());
         sc.slab_next2.resize(slabs, 0.0);
         sc.slab_drift.clear();
-        sc.slab_drift.resize(slabs, (None, 0.0));
+        sc.slab_drift.resize(slabs, Drifted::default());
         let out = CloseOut {
             x: Shared::new(&mut x),
             v: Shared::new(&mut self.p.v),
@@ -1239,7 +1258,7 @@ impl Dem {
                 .copied()
                 .fold(ForceSummary::default(), ForceSummary::merge),
             next_move: sc.slab_next2.iter().cloned().fold(0.0, f64::max).sqrt(),
-            drift: sc.slab_drift.iter().fold((None, 0.0), |a, b| (first(a.0, b.0), a.1.max(b.1))),
+            drift: sc.slab_drift.iter().copied().fold(Drifted::default(), Drifted::merge),
         };
         (self.p.x, self.motion, self.hstate, self.n_contacts, self.mobility, self.scratch) =
             (x, motion, hstate, n_contacts, mobility, sc);
@@ -1345,8 +1364,8 @@ impl Dem {
     }
 
     /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` with its
-    /// accelerations `m` (nothing with `h = None` or when fixed); its squared speed and whether
-    /// it is finite.
+    /// accelerations `m` (nothing with `h = None` or when fixed); its squared speed, whether
+    /// it is finite, and its new velocity (`None` when fixed).
     #[inline(always)]
     fn kick(&self, i: usize, h: Option<f64>, m: &Motion, out: &CloseOut) -> ((f64, bool), Option<V3>) {
         if self.p.fixed[i] {
@@ -1370,7 +1389,7 @@ impl Dem {
         // handles and slices in locals: the stores below cannot change them
         let (x, v, w, acc, alpha) = (out.x, out.v, out.w, out.acc_lin, out.acc_ang);
         let (order, fixed) = (&self.nl.order()[self.nl.rows(sl)], &self.p.fixed[..]);
-        let mut res = (None, 0.0f64);
+        let mut res = Drifted::default();
         for &i in order {
             let i = i as usize;
             if fixed[i] {
@@ -1381,11 +1400,7 @@ impl Dem {
                 let alpha = if rotation { alpha.get(i) } else { [0.0; 3] };
                 ((x.at(i), v.at(i), w.at(i)), Motion { acc: acc.get(i), alpha })
             };
-            let (dx2, inside) = drift_particle::<true>(xvw, &m, dt, &dom, rotation);
-            res.1 = res.1.max(dx2);
-            if !inside && res.0.is_none() {
-                res.0 = Some(i);
-            }
+            res.note(i, drift_particle::<true>(xvw, &m, dt, &dom, rotation));
         }
         // SAFETY: slab sl's entry, written by this task only
         unsafe { *out.drift.at(sl) = res };
@@ -1560,8 +1575,8 @@ impl Dem {
             && !hydro_on
             && self.nl.built_for(self.p.len())
             && next_move.is_some_and(|(h, m)| h.to_bits() == dt.to_bits() && !self.nl.may_be_displaced(m));
-        let (left, displaced, step_move, checked) = if fused {
-            (None, false, 0.0, true)
+        let (drift, displaced, checked) = if fused {
+            (Drifted::default(), false, true)
         } else {
             let (motion, fixed, nl) = (&self.motion, &self.p.fixed, &self.nl);
             let listed = nl.built_for(fixed.len());
@@ -1570,7 +1585,7 @@ impl Dem {
             let check = listed && nl.may_be_displaced(1.5 * self.last_move);
             let (x, v, w) = (&mut self.p.x, &mut self.p.v, &mut self.p.omega);
             let (xo, vp, wp) = (&mut self.x_old, &mut self.v_pred, &mut self.w_pred);
-            let (left, displaced, step_move) = self.pool.install(|| {
+            let (drift, displaced) = self.pool.install(|| {
                 (
                     x.par_chunks_mut(CHUNK),
                     xo.par_chunks_mut(CHUNK),
@@ -1591,12 +1606,12 @@ impl Dem {
                             (false, false) => ch.drift::<false, false>(&ctx),
                         }
                     })
-                    .reduce(|| (None, false, 0.0), |a, b| (first(a.0, b.0), a.1 || b.1, a.2.max(b.2)))
+                    .reduce(|| (Drifted::default(), false), |a, b| (Drifted::merge(a.0, b.0), a.1 || b.1))
             });
-            (left, displaced, step_move, check)
+            (drift, displaced, check)
         };
         if !fused {
-            self.drifted(left, step_move)?;
+            self.drifted(drift)?;
         }
         let t0 = std::time::Instant::now();
         // 2. neighbours: rebuilt when a particle moved more than half the skin since the last
@@ -1648,7 +1663,7 @@ impl Dem {
         if fused {
             // a particle outside the domain stops the step after its pass (the state is the
             // step's end, its time and counters not advanced)
-            self.drifted(closed.drift.0, closed.drift.1)?;
+            self.drifted(closed.drift)?;
         }
         self.next_move = verlet.then_some((dt, closed.next_move));
         let (summary, bad) = (closed.forces, closed.bad);
@@ -1688,11 +1703,11 @@ impl Dem {
         Ok(())
     }
 
-    /// After a drift whose largest squared displacement was `step_move`: the bound on the
-    /// motion since the build (unknown after a particle left or is not finite: the drift moved
-    /// the others all the same), and the error for the first particle that `left`.
-    fn drifted(&mut self, left: Option<usize>, step_move: f64) -> Result<(), StepError> {
-        self.last_move = step_move.sqrt();
+    /// After a drift: the bound on the motion since the build (unknown after a particle left
+    /// or is not finite: the drift moved the others all the same), and the error for the
+    /// first particle that left.
+    fn drifted(&mut self, Drifted { left, move2 }: Drifted) -> Result<(), StepError> {
+        self.last_move = move2.sqrt();
         self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
         let Some(i) = left else { return Ok(()) };
         let (x, dom) = (self.p.x[i], self.cfg.domain);

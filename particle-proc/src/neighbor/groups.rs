@@ -156,6 +156,11 @@ mod tests {
             nl.build(&p.x, &p, &dom);
             let g = nl.pair_groups().unwrap();
             let mut seen = vec![false; nl.pairs()];
+            // the row of every entry
+            let mut row_of = vec![0; nl.pairs()];
+            for k in 0..nl.order().len() {
+                nl.row(k).for_each(|e| row_of[e] = k);
+            }
             for s in 0..nl.slabs() {
                 let mut expect_walls = Vec::new();
                 for k in nl.rows(s) {
@@ -169,7 +174,7 @@ mod tests {
                     for q in range {
                         let ([i, j], e) = (g.pairs()[q], g.entries()[q] as usize);
                         assert!(!std::mem::replace(&mut seen[e], true), "entry {e} twice");
-                        let k = nl.row_starts().partition_point(|&st| st as usize <= e) - 1;
+                        let k = row_of[e];
                         assert!(nl.rows(s).contains(&k), "entry {e} outside slab {s}");
                         assert_eq!((nl.order()[k], nl.list()[e]), (i, j));
                         let kind = nl.kinds(k..k + 1)[0];
