@@ -637,21 +637,21 @@ fn wrap(x: f64, l: f64) -> f64 {
     if (0.0..l).contains(&y) { y } else { wrap_far(y, l) }
 }
 
-/// [`wrap`]'s rare case without a library call (which would make the drift loops keep their
-/// values on the stack): the remainder by a floor, its rounding corrected once; beyond
-/// ~2⁵³ l, where the remainder is not exact (a blow-up), a point of the box; a non-finite
-/// result (from a non-finite or overflowing position) stays non-finite, so the drift stops.
-#[inline(always)]
+/// [`wrap`]'s rare case, out of line (inline, the compiler evaluated it for every particle
+/// of the drift loops): the remainder by a floor, its rounding at the ends corrected (to 0,
+/// the same point within the rounding). Beyond 2⁵² l, where the remainder is not exact (a
+/// blow-up), 0; a non-finite position stays non-finite, so the drift stops.
+#[cold]
+#[inline(never)]
 fn wrap_far(y: f64, l: f64) -> f64 {
+    if !y.is_finite() {
+        return f64::NAN;
+    }
+    if y.abs() >= 4.5e15 * l {
+        return 0.0;
+    }
     let r = y - l * (y / l).floor();
-    let r = if r >= l {
-        r - l
-    } else if r < 0.0 {
-        r + l
-    } else {
-        r
-    };
-    if (0.0..l).contains(&r) || !r.is_finite() { r } else { 0.0 }
+    if r < l && r >= 0.0 { r } else { 0.0 }
 }
 
 impl Dem {
