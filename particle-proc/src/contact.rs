@@ -237,6 +237,17 @@ pub struct Pair {
     pub r_roll: f64,
 }
 
+/// The time a contact acts over, for [`ContactLaw::turn_impulses`]: `tau` multiplies the
+/// viscous branch of eq. 35, `slip` is the span of the shared slip update (h = η slip
+/// Σ n_k/m_t,k), and the rolling cap `I_red |ω_Δ|` is multiplied by `cap`. Impulses over a
+/// contact time τ_c: (τ_c, τ_c, 1); forces (per unit time) over a step Δt: (1, Δt, 1/Δt).
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    tau: f64,
+    slip: f64,
+    cap: f64,
+}
+
 /// Magnitude of the normal force of eq. 30 along −n: overlap `d`, approach rate `u` = δ̇.
 #[inline(always)]
 fn normal_force(d: f64, u: f64, s: Spring) -> f64 {
@@ -287,7 +298,8 @@ impl ContactLaw {
         if TAN && frac > 0.0 {
             let (i, j) = bodies();
             let roll = || (pair.i_red, pair.r_roll);
-            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, frac * dt, roll);
+            let span = Span { tau: frac * dt, slip: frac * dt, cap: 1.0 };
+            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, span, roll);
             if let Some(jt) = jt {
                 c.impulse = add(c.impulse, jt);
             }
@@ -326,21 +338,24 @@ impl ContactLaw {
         let f_n = normal_force(d, dot(sub(i.v, j.v), n), s);
         let mut c = PairForce { force: scale(n, -f_n), ..Default::default() };
         if TAN {
-            // the impulse form over a whole step in touch under the normal impulse F_n Δt
-            let (jt, ang_i, ang_j) = self.turn_impulses(n, &i, &j, f_n.abs() * dt, s.eta, dt, roll);
-            if let Some(jt) = jt {
-                c.force = axpy(c.force, inv_dt, jt);
+            // the impulse form over a whole step in touch under the normal impulse F_n Δt, per
+            // unit time
+            let span = Span { tau: 1.0, slip: dt, cap: inv_dt };
+            let (ft, torque_i, torque_j) = self.turn_impulses(n, &i, &j, f_n.abs(), s.eta, span, roll);
+            if let Some(ft) = ft {
+                c.force = add(c.force, ft);
             }
-            (c.torque_i, c.torque_j) = (scale(ang_i, inv_dt), scale(ang_j, inv_dt));
+            (c.torque_i, c.torque_j) = (torque_i, torque_j);
         }
         c
     }
 
     /// The tangential impulse on `i` (eq. 35; `None` without tangential friction or slip) and
     /// the angular impulses on `i` and `j` (eqs. 40, 41) of a contact with normal `n` (from
-    /// `i` to `j`) in touch for `tau` under a normal impulse of magnitude `jn`, with the slip
+    /// `i` to `j`) in touch over `span` under a normal impulse of magnitude `jn`, with the slip
     /// at the bodies' velocities (eqs. 26, 27) and the shared trapezoidal slip update of the
-    /// module doc; `roll` gives I_red and the rolling radius r_ij.
+    /// module doc; `roll` gives I_red and the rolling radius r_ij. With `jn` a force and
+    /// `span.tau` = 1, these are the force and torques.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn turn_impulses(
@@ -350,17 +365,21 @@ impl ContactLaw {
         j: &Body,
         jn: f64,
         eta: f64,
-        tau: f64,
+        span: Span,
         roll: impl FnOnce() -> (f64, f64),
     ) -> (Option<V3>, V3, V3) {
         let (mut jt_v, mut ang_i, mut ang_j) = (None, [0.0; 3], [0.0; 3]);
-        let vij = add(sub(i.v, j.v), cross(add(scale(i.w, i.r), scale(j.w, j.r)), n)); // eq. 26
-        let vt = axpy(vij, -dot(vij, n), n); // eq. 27
-        let vt_n = norm(vt);
-        if self.tangential && vt_n > 0.0 {
-            let h = eta * tau * (i.slip_mobility + j.slip_mobility);
-            let jt = min(self.mu * jn, eta * vt_n * tau / (1.0 + 0.5 * h)); // eq. 35
-            let jt = scale(vt, -jt / vt_n);
+        let v_rel = sub(i.v, j.v);
+        let vij = add(v_rel, cross(add(scale(i.w, i.r), scale(j.w, j.r)), n)); // eq. 26
+        // eq. 27; the rotational part of v_ij is normal to n, so v_ij·n = (v_i − v_j)·n
+        let vt = axpy(vij, -dot(v_rel, n), n);
+        let vt2 = dot(vt, vt);
+        if self.tangential && vt2 > 0.0 {
+            let vt_n = vt2.sqrt();
+            // eq. 35, min(μ J_n, η |v_t| τ / c) / |v_t| with c = 1 + h/2, by one division
+            let c = 1.0 + 0.5 * eta * span.slip * (i.slip_mobility + j.slip_mobility);
+            let g = min(self.mu * jn * c, eta * span.tau * vt_n) / (vt_n * c);
+            let jt = scale(vt, -g);
             if self.rotation {
                 let t = cross(n, jt); // eq. 40
                 (ang_i, ang_j) = (scale(t, i.r), scale(t, j.r));
@@ -372,7 +391,7 @@ impl ContactLaw {
             let wd_n = norm(wd);
             if wd_n > 0.0 {
                 let (i_red, r_roll) = roll();
-                let lr = min(self.rolling * jn * r_roll, i_red * wd_n); // eq. 41
+                let lr = min(self.rolling * jn * r_roll, i_red * wd_n * span.cap); // eq. 41
                 ang_i = axpy(ang_i, -lr / wd_n, wd);
                 ang_j = axpy(ang_j, lr / wd_n, wd);
             }

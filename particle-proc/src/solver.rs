@@ -60,13 +60,13 @@ pub struct GridFluid<'a> {
 
 /// The constants of one particle that its velocity updates read together: reciprocal
 /// translational inertia 1/((β + C_m) V_p) (C_m only with added mass), reciprocal rotational
-/// inertia 1/I_p, body force (its z component) and [`slip_mass`].
+/// inertia 1/I_p, body force (its z component) and [`inv_slip_mass`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Inertia {
     inv_mass: f64,
     inv_inertia: f64,
     body: f64,
-    slip_mass: f64,
+    inv_slip_mass: f64,
 }
 
 /// Accelerations a, α of one particle at the end of the last step (for the next drift).
@@ -373,20 +373,20 @@ impl std::fmt::Debug for Dem {
 
 const CHUNK: usize = 256;
 
-/// The slip mass m_t = m/(1 + m r²/I) of a particle (m without rotation); ∞ when fixed, so
-/// that its slip mobility n_contacts / m_t is 0.
-fn slip_mass(fixed: bool, rotation: bool, m: f64, inertia: f64, r: f64) -> f64 {
+/// The reciprocal 1/m_t of a particle's slip mass m_t = m/(1 + m r²/I) (m without
+/// rotation); 0 when fixed, so that its slip mobility n_contacts / m_t is 0.
+fn inv_slip_mass(fixed: bool, rotation: bool, m: f64, inertia: f64, r: f64) -> f64 {
     match (fixed, rotation) {
-        (true, _) => f64::INFINITY,
-        (false, true) => m / (1.0 + m * r * r / inertia),
-        (false, false) => m,
+        (true, _) => 0.0,
+        (false, true) => (1.0 + m * r * r / inertia) / m,
+        (false, false) => 1.0 / m,
     }
 }
 
-/// n_contacts / m_t (see [`Body`]).
+/// n_contacts / m_t (see [`Body`]), from 1/m_t.
 #[inline(always)]
-fn slip_mobility(n_contacts: u32, slip_mass: f64) -> f64 {
-    n_contacts.max(1) as f64 / slip_mass
+fn slip_mobility(n_contacts: u32, inv_slip_mass: f64) -> f64 {
+    n_contacts.max(1) as f64 * inv_slip_mass
 }
 
 impl ForceSummary {
@@ -484,11 +484,12 @@ impl Speeds {
 }
 
 /// Squared speed, and whether it and (with `rotation`) |ω|² are finite: false for a
-/// non-finite component, or one beyond ~1e154 (a blow-up either way).
+/// non-finite component, or one beyond ~1e154 (a blow-up either way; both squares are ≥ 0,
+/// so their sum is finite exactly when both are, up to an overflow of the sum beyond 1e308).
 #[inline(always)]
 fn speed_check(v: &V3, w: &V3, rotation: bool) -> (f64, bool) {
     let v2 = dot(*v, *v);
-    (v2, v2.is_finite() && (!rotation || dot(*w, *w).is_finite()))
+    (v2, if rotation { (v2 + dot(*w, *w)).is_finite() } else { v2.is_finite() })
 }
 
 /// The half kick of the Verlet scheme: `v += h a`, and `ω += h α` with `rotation`.
@@ -513,7 +514,7 @@ impl Drifted {
     /// in ascending index.
     #[inline(always)]
     fn note(&mut self, i: usize, (dx2, inside): (f64, bool)) {
-        self.move2 = self.move2.max(dx2);
+        self.move2 = max(self.move2, dx2); // (a NaN move is a position outside)
         if !inside && self.left.is_none() {
             self.left = Some(i);
         }
@@ -549,7 +550,31 @@ fn drift_particle<const VERLET: bool>(
     if VERLET {
         half_kick(v, w, m, 0.5 * dt, rotation); // x_{n+1} = x_n + Δt v_{n+½}
     }
-    (dot(dx, dx), xn.iter().all(|c| c.is_finite()) && xn[2] > dom.z0 && xn[2] < dom.z1)
+    // (wrapped, x and y are in [0, l) or NaN; a non-finite z fails the wall test)
+    let xy_finite = !(xn[0] + xn[1]).is_nan();
+    (dot(dx, dx), xy_finite & (xn[2] > dom.z0) & (xn[2] < dom.z1))
+}
+
+/// The half kick `v += h a`, `ω += h α` (with `ROT`) of the Verlet scheme for particle `i`
+/// with its accelerations `m` (nothing with `h = None` or when `fixed`); its squared speed,
+/// whether it is finite, and its new velocity (`None` when fixed).
+#[inline(always)]
+fn kick_particle<const ROT: bool>(
+    i: usize,
+    fixed: bool,
+    h: Option<f64>,
+    m: &Motion,
+    out: &CloseOut,
+) -> ((f64, bool), Option<V3>) {
+    if fixed {
+        return ((0.0, true), None);
+    }
+    // SAFETY: particle i of a slab this task finishes (phase 1)
+    let (v, w) = unsafe { (out.v.at(i), out.w.at(i)) };
+    if let Some(h) = h {
+        half_kick(v, w, m, h, ROT);
+    }
+    (speed_check(v, w, ROT), Some(*v))
 }
 
 /// One chunk of particles (`first..first + x.len()`) of the drift in [`Dem::step`].
@@ -726,7 +751,7 @@ impl Dem {
                     inv_mass: 1.0 / ((beta + c_m) * volume(d)),
                     inv_inertia: 1.0 / inertia[i],
                     body: if m.body { -cfg.body_force(d, beta) } else { 0.0 },
-                    slip_mass: slip_mass(fixed, m.rotation, mass_phys[i], inertia[i], 0.5 * d),
+                    inv_slip_mass: inv_slip_mass(fixed, m.rotation, mass_phys[i], inertia[i], 0.5 * d),
                 }
             })
             .collect();
@@ -1183,6 +1208,8 @@ impl Dem {
             motion.alpha.len(),
             n_contacts.len(),
             mobility.len(),
+            self.p.fixed.len(),
+            self.kin.len(),
         ];
         assert!(self.nl.built_for(n) && per_particle.iter().all(|&l| l == n), "particle arrays of {n} particles");
         sc.slab_v2.resize(slabs, 0.0);
@@ -1271,18 +1298,17 @@ impl Dem {
     /// the slab's sums (and, with Verlet, its speeds), through [`Dem::finish_slab_of`].
     fn finish_slab(&self, sl: usize, kick: Option<f64>, hydro: &[HydroForce], flags: Flags, out: &CloseOut) {
         match (self.cfg.scheme == Scheme::Verlet, flags.hydro) {
-            (true, true) => self.finish_slab_of::<true, true>(sl, kick, hydro, flags, out),
-            (true, false) => self.finish_slab_of::<true, false>(sl, kick, hydro, flags, out),
-            (false, true) => self.finish_slab_of::<false, true>(sl, kick, hydro, flags, out),
-            (false, false) => self.finish_slab_of::<false, false>(sl, kick, hydro, flags, out),
+            (true, true) => self.finish_slab_with::<true, true>(sl, kick, hydro, flags, out),
+            (true, false) => self.finish_slab_with::<true, false>(sl, kick, hydro, flags, out),
+            (false, true) => self.finish_slab_with::<false, true>(sl, kick, hydro, flags, out),
+            (false, false) => self.finish_slab_with::<false, false>(sl, kick, hydro, flags, out),
         }
     }
 
-    /// [`Dem::finish_slab`] for the Verlet scheme or not, with hydrodynamic terms or not. Not
-    /// inlined, so that the compiler sees `self` unchanged across the loop and keeps its fields
-    /// in registers.
-    #[inline(never)]
-    fn finish_slab_of<const VERLET: bool, const HYDRO: bool>(
+    /// [`Dem::finish_slab`] with the scheme and the hydrodynamic terms known: the rest of the
+    /// flags made constants too.
+    #[inline(always)]
+    fn finish_slab_with<const VERLET: bool, const HYDRO: bool>(
         &self,
         sl: usize,
         kick: Option<f64>,
@@ -1290,14 +1316,38 @@ impl Dem {
         flags: Flags,
         out: &CloseOut,
     ) {
+        match (flags.rotation, flags.turning) {
+            (true, true) => self.finish_slab_of::<VERLET, HYDRO, true, true>(sl, kick, hydro, out),
+            (true, false) => self.finish_slab_of::<VERLET, HYDRO, true, false>(sl, kick, hydro, out),
+            (false, true) => self.finish_slab_of::<VERLET, HYDRO, false, true>(sl, kick, hydro, out),
+            (false, false) => self.finish_slab_of::<VERLET, HYDRO, false, false>(sl, kick, hydro, out),
+        }
+    }
+
+    /// [`Dem::finish_slab`] for the Verlet scheme or not, with hydrodynamic terms or not, with
+    /// rotation (`ROT`) or not, with tangential or rolling terms (`TURN`) or not. Not
+    /// inlined, so that the compiler sees `self` unchanged across the loop and keeps its fields
+    /// in registers.
+    #[inline(never)]
+    fn finish_slab_of<const VERLET: bool, const HYDRO: bool, const ROT: bool, const TURN: bool>(
+        &self,
+        sl: usize,
+        kick: Option<f64>,
+        hydro: &[HydroForce],
+        out: &CloseOut,
+    ) {
         let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
         let half = kick.map(|dt| 0.5 * dt);
+        let fixed = &self.p.fixed[..];
         for &i in &self.nl.order()[self.nl.rows(sl)] {
             let i = i as usize;
-            let m = self.finish_particle::<VERLET, HYDRO>(i, hydro, flags, out, &mut sum);
+            // SAFETY: i is a particle (the list is built for the particles, asserted by
+            // `close_step` with the lengths of the particle arrays)
+            let fixed = unsafe { *fixed.get_unchecked(i) };
+            let m = self.finish_particle::<VERLET, HYDRO, ROT, TURN>(i, fixed, hydro, out, &mut sum);
             if VERLET {
                 // the closing half kick with the new accelerations, and the next drift's move
-                let (speed, v) = self.kick(i, half, &m, out);
+                let (speed, v) = kick_particle::<ROT>(i, fixed, half, &m, out);
                 speeds.add(i, speed);
                 if let (Some(dt), Some(v)) = (kick, v) {
                     let dx = drift_step(v, m.acc, dt);
@@ -1363,62 +1413,58 @@ impl Dem {
         speed_check(v, w, self.cfg.model.rotation)
     }
 
-    /// The half kick `v += h a`, `ω += h α` of the Verlet scheme for particle `i` with its
-    /// accelerations `m` (nothing with `h = None` or when fixed); its squared speed, whether
-    /// it is finite, and its new velocity (`None` when fixed).
-    #[inline(always)]
-    fn kick(&self, i: usize, h: Option<f64>, m: &Motion, out: &CloseOut) -> ((f64, bool), Option<V3>) {
-        if self.p.fixed[i] {
-            return ((0.0, true), None);
-        }
-        // SAFETY: particle i of a slab this task finishes (phase 1)
-        let (v, w) = unsafe { (out.v.at(i), out.w.at(i)) };
-        if let Some(h) = h {
-            half_kick(v, w, m, h, self.cfg.model.rotation);
-        }
-        (speed_check(v, w, self.cfg.model.rotation), Some(*v))
-    }
-
     /// The drift of slab `sl`'s particles (Verlet, without hydrodynamic terms) inside the
     /// pass: phase 0 of [`Dem::close_step`] moves slabs s and s + 1 before the rows of s, which
     /// read them (s − 1's rows, which read s as well, run in phase 1). Stores the slab's first
     /// particle outside the domain or not finite and its largest squared displacement.
-    #[inline(never)]
     fn drift_slab(&self, sl: usize, dt: f64, out: &CloseOut) {
-        let (dom, rotation) = (self.cfg.domain, self.cfg.model.rotation);
+        if self.cfg.model.rotation {
+            self.drift_slab_of::<true>(sl, dt, out)
+        } else {
+            self.drift_slab_of::<false>(sl, dt, out)
+        }
+    }
+
+    /// [`Dem::drift_slab`] with rotation (`ROT`) or not.
+    #[inline(never)]
+    fn drift_slab_of<const ROT: bool>(&self, sl: usize, dt: f64, out: &CloseOut) {
+        let dom = self.cfg.domain;
         // handles and slices in locals: the stores below cannot change them
         let (x, v, w, acc, alpha) = (out.x, out.v, out.w, out.acc_lin, out.acc_ang);
         let (order, fixed) = (&self.nl.order()[self.nl.rows(sl)], &self.p.fixed[..]);
         let mut res = Drifted::default();
         for &i in order {
             let i = i as usize;
-            if fixed[i] {
+            // SAFETY: i is a particle (the list is built for the particles, asserted by
+            // `close_step` with the lengths of the particle arrays)
+            if unsafe { *fixed.get_unchecked(i) } {
                 continue;
             }
             // SAFETY: particle i of a slab this task drifts in phase 0, before any row reads it
             let (xvw, m) = unsafe {
-                let alpha = if rotation { alpha.get(i) } else { [0.0; 3] };
+                let alpha = if ROT { alpha.get(i) } else { [0.0; 3] };
                 ((x.at(i), v.at(i), w.at(i)), Motion { acc: acc.get(i), alpha })
             };
-            res.note(i, drift_particle::<true>(xvw, &m, dt, &dom, rotation));
+            res.note(i, drift_particle::<true>(xvw, &m, dt, &dom, ROT));
         }
         // SAFETY: slab sl's entry, written by this task only
         unsafe { *out.drift.at(sl) = res };
     }
 
-    /// Stores the end-of-step forces of particle `i`, its a, α (also returned) and, with
-    /// tangential or rolling terms, its slip mobility; clears its contact sums for the next
-    /// step, and adds its part of the step's sums to `sum`.
+    /// Stores the end-of-step forces of particle `i` (`fixed` or not), its a, α (also
+    /// returned) and, with tangential or rolling terms, its slip mobility; clears its contact
+    /// sums for the next step, and adds its part of the step's sums to `sum`. The constants as
+    /// for [`Dem::finish_slab_of`].
     #[inline(always)]
-    fn finish_particle<const VERLET: bool, const HYDRO: bool>(
+    fn finish_particle<const VERLET: bool, const HYDRO: bool, const ROT: bool, const TURN: bool>(
         &self,
         i: usize,
+        fixed: bool,
         hydro: &[HydroForce],
-        f: Flags,
         out: &CloseOut,
         sum: &mut ForceSummary,
     ) -> Motion {
-        let (Flags { rotation: rot, turning, .. }, hydro_on) = (f, HYDRO);
+        let (rot, turning, hydro_on) = (ROT, TURN, HYDRO);
         // SAFETY: particle i of a slab this task finishes (phase 1), no other task adds to it;
         // its sums are taken (cleared for the next step)
         let (force, n_contacts) = if VERLET {
@@ -1444,8 +1490,8 @@ impl Dem {
         } else {
             (force, torque)
         };
-        let fixed = self.p.fixed[i];
-        let k = &self.kin[i];
+        // SAFETY: i is a particle (as for `fixed`, `finish_slab_of`)
+        let k = unsafe { self.kin.get_unchecked(i) };
         let m = accelerations(f, t, fixed, rot, k);
         unsafe {
             *out.acc_lin.at(i) = m.acc;
@@ -1454,7 +1500,7 @@ impl Dem {
             }
             *out.n_contacts.at(i) = n_contacts;
             if turning {
-                *out.mobility.at(i) = slip_mobility(n_contacts, k.slip_mass);
+                *out.mobility.at(i) = slip_mobility(n_contacts, k.inv_slip_mass);
             }
         }
         m
@@ -1830,7 +1876,8 @@ impl Dem {
             (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
         }
         (self.primed, self.next_move) = (primed, None);
-        self.mobility = self.n_contacts.iter().zip(&self.kin).map(|(&n, k)| slip_mobility(n, k.slip_mass)).collect();
+        self.mobility =
+            self.n_contacts.iter().zip(&self.kin).map(|(&n, k)| slip_mobility(n, k.inv_slip_mass)).collect();
         // the list of the checkpointed run (built at its reference positions), so that the pairs
         // are summed in the same order; derived per-entry data follows from it
         self.nl = list_for(&self.cfg, self.cfg.skin * self.cfg.d_p);

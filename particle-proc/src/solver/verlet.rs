@@ -140,7 +140,8 @@ impl Dem {
     ) {
         let d = &self.p.d;
         // SAFETY: i and j are particles (listed pairs; asserted by `verlet_slab_of`)
-        let (di, dj) = unsafe { (*d.get_unchecked(i), *d.get_unchecked(j)) };
+        // (one diameter: the sum of the radii, so that the two sides' torques are one product)
+        let (di, dj) = if UNI { (reach, reach) } else { unsafe { (*d.get_unchecked(i), *d.get_unchecked(j)) } };
         let (ri, rj) = (0.5 * di, 0.5 * dj);
         let dist = dot(r, r).sqrt();
         let roll = || (self.i_red(i, j), di * dj / (2.0 * (di + dj)));
