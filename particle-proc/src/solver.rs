@@ -428,11 +428,29 @@ fn worst(a: Option<(usize, f64)>, b: Option<(usize, f64)>) -> Option<(usize, f64
     }
 }
 
-/// The smaller of two optional particle indices (an order-free reduction).
-fn first(a: Option<usize>, b: Option<usize>) -> Option<usize> {
-    match (a, b) {
-        (Some(a), Some(b)) => Some(a.min(b)),
-        _ => a.or(b),
+/// The lowest index of the particles noted as failing a check (`usize::MAX`: none), kept
+/// without a branch; an order-free reduction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Lowest(usize);
+
+impl Default for Lowest {
+    fn default() -> Self {
+        Self(usize::MAX)
+    }
+}
+
+impl Lowest {
+    #[inline(always)]
+    fn note(&mut self, i: usize, ok: bool) {
+        self.0 = self.0.min(if ok { usize::MAX } else { i });
+    }
+
+    fn get(self) -> Option<usize> {
+        (self.0 != usize::MAX).then_some(self.0)
+    }
+
+    fn merge(a: Self, b: Self) -> Self {
+        Self(a.0.min(b.0))
     }
 }
 
@@ -461,7 +479,7 @@ struct Flags {
 #[derive(Debug, Clone, Copy, Default)]
 struct Speeds {
     v2: f64,
-    first_bad: Option<usize>,
+    first_bad: Lowest,
     /// Verlet: the largest squared displacement of the next drift.
     next2: f64,
 }
@@ -470,16 +488,14 @@ impl Speeds {
     #[inline(always)]
     fn add(&mut self, i: usize, (v2, finite): (f64, bool)) {
         self.v2 = max(self.v2, v2); // a NaN is flagged below
-        if !finite && self.first_bad.is_none() {
-            self.first_bad = Some(i);
-        }
+        self.first_bad.note(i, finite);
     }
 
     /// # Safety
     /// Slab `sl`'s entries of `out` have no other writer (the slab's task).
     unsafe fn store(self, sl: usize, out: &CloseOut) {
         // SAFETY: by the caller's contract
-        unsafe { (*out.v2.at(sl), *out.bad.at(sl), *out.next2.at(sl)) = (self.v2, self.first_bad, self.next2) };
+        unsafe { (*out.v2.at(sl), *out.bad.at(sl), *out.next2.at(sl)) = (self.v2, self.first_bad.get(), self.next2) };
     }
 }
 
@@ -501,27 +517,25 @@ fn half_kick(v: &mut V3, w: &mut V3, m: &Motion, h: f64, rotation: bool) {
     }
 }
 
-/// What a drift (or a part of one) found: the first particle outside the domain or not
-/// finite, and the largest squared displacement. Order-free to merge (first index, maximum).
+/// What a drift (or a part of one) found: the lowest-numbered particle outside the domain or
+/// not finite, and the largest squared displacement. Order-free to merge (lowest index,
+/// maximum).
 #[derive(Debug, Clone, Copy, Default)]
 struct Drifted {
-    left: Option<usize>,
+    left: Lowest,
     move2: f64,
 }
 
 impl Drifted {
-    /// Particle `i` moved by `√dx2`, to a position inside the domain or not; particles come
-    /// in ascending index.
+    /// Particle `i` moved by `√dx2`, to a position inside the domain or not.
     #[inline(always)]
     fn note(&mut self, i: usize, (dx2, inside): (f64, bool)) {
         self.move2 = max(self.move2, dx2); // (a NaN move is a position outside)
-        if !inside && self.left.is_none() {
-            self.left = Some(i);
-        }
+        self.left.note(i, inside);
     }
 
     fn merge(a: Self, b: Self) -> Self {
-        Self { left: first(a.left, b.left), move2: a.move2.max(b.move2) }
+        Self { left: Lowest::merge(a.left, b.left), move2: a.move2.max(b.move2) }
     }
 }
 
@@ -570,11 +584,17 @@ fn kick_particle<const ROT: bool>(
         return ((0.0, true), None);
     }
     // SAFETY: particle i of a slab this task finishes (phase 1)
-    let (v, w) = unsafe { (out.v.at(i), out.w.at(i)) };
+    let (pv, pw) = unsafe { (out.v.at(i), out.w.at(i)) };
+    // (in locals: the stores through the handles cannot change them)
+    let (mut v, mut w) = (*pv, if ROT { *pw } else { [0.0; 3] });
     if let Some(h) = h {
-        half_kick(v, w, m, h, ROT);
+        half_kick(&mut v, &mut w, m, h, ROT);
+        *pv = v;
+        if ROT {
+            *pw = w;
+        }
     }
-    (speed_check(v, w, ROT), Some(*v))
+    (speed_check(&v, &w, ROT), Some(v))
 }
 
 /// One chunk of particles (`first..first + x.len()`) of the drift in [`Dem::step`].
@@ -1751,8 +1771,9 @@ impl Dem {
 
     /// After a drift: the bound on the motion since the build (unknown after a particle left
     /// or is not finite: the drift moved the others all the same), and the error for the
-    /// first particle that left.
+    /// lowest-numbered particle that left.
     fn drifted(&mut self, Drifted { left, move2 }: Drifted) -> Result<(), StepError> {
+        let left = left.get();
         self.last_move = move2.sqrt();
         self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
         let Some(i) = left else { return Ok(()) };
