@@ -112,13 +112,13 @@ pub fn damping_ratio(e: f64) -> f64 {
     -l / (std::f64::consts::PI.powi(2) + l * l).sqrt()
 }
 
-/// One side of a contact as seen by the particle `i` that gathers it.
+/// One side of a contact as seen by the particle `i` that gathers it, for
+/// [`ContactLaw::impulse`] (the Verlet scheme's law reads a [`Touch`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Body {
     /// Radius at the contact (0 for a wall).
     pub r: f64,
-    /// The velocity and angular velocity the law reads: at the start of the step for
-    /// [`ContactLaw::impulse`], at the half step for [`ContactLaw::force`].
+    /// The velocity and angular velocity at the start of the step.
     pub v: V3,
     pub w: V3,
     /// n_contacts / m_t (0 for a wall or a fixed particle): the share of the slip mobility.
@@ -212,13 +212,37 @@ pub struct ForceSum {
     pub n_contacts: u32,
 }
 
-/// What one contact gives in the velocity-Verlet scheme: the force on `i` (−force on `j`) and
-/// the torques on both.
+/// A touching contact of `i` as the velocity-Verlet force law reads it, at the half-step
+/// velocities ([`ContactLaw::force`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PairForce {
+pub struct Touch {
+    /// Separation from `i` to its partner, |r| < `reach`, the sum of the radii (a wall: to the
+    /// foot point of the centre, and `i`'s radius).
+    pub r: V3,
+    pub reach: f64,
+    /// v_i − v_j.
+    pub dv: V3,
+    /// r_i ω_i + r_j ω_j: the rotational part of the contact-point velocity, eq. 26, before × n.
+    pub ws: V3,
+    /// ω_i − ω_j (eq. 41; read only with rolling).
+    pub wd: V3,
+    /// Sum of the two sides' slip mobilities n_contacts/m_t (see [`Body`]).
+    pub mobility: f64,
+    pub spring: Spring,
+    /// I_red and the rolling radius r_ij (read only with rolling).
+    pub i_red: f64,
+    pub r_roll: f64,
+}
+
+/// What a touching contact gives in the velocity-Verlet scheme: the force on `i` (−force on
+/// `j`), the collision torque per radius `n × F_t` (eq. 40: r_i times it on `i`, r_j times it
+/// on `j`), the magnitude |F_n| of the normal force, and the overlap.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TouchForce {
     pub force: V3,
-    pub torque_i: V3,
-    pub torque_j: V3,
+    pub turn: V3,
+    pub f_n: f64,
+    pub overlap: f64,
 }
 
 /// Parameters of one contact.
@@ -237,15 +261,24 @@ pub struct Pair {
     pub r_roll: f64,
 }
 
-/// The time a contact acts over, for [`ContactLaw::turn_impulses`]: `tau` multiplies the
-/// viscous branch of eq. 35, `slip` is the span of the shared slip update (h = η slip
-/// Σ n_k/m_t,k), and the rolling cap `I_red |ω_Δ|` is multiplied by `cap`. Impulses over a
-/// contact time τ_c: (τ_c, τ_c, 1); forces (per unit time) over a step Δt: (1, Δt, 1/Δt).
-#[derive(Debug, Clone, Copy)]
-struct Span {
-    tau: f64,
-    slip: f64,
-    cap: f64,
+/// Eq. 35 as a coefficient g of the slip: the tangential impulse over a time τ in touch is
+/// `−g v_t`, `g = min(μ J_n, η τ |v_t| / c) / |v_t|` with `c = 1 + h/2` the shared trapezoidal
+/// slip update of the module doc; 0 without slip (|v_t|² = `vt2` = 0). One division.
+#[inline(always)]
+fn slip_coefficient(mu_jn: f64, eta_tau: f64, vt2: f64, c: f64) -> f64 {
+    let vt_n = vt2.sqrt();
+    let g = min(mu_jn * c, eta_tau * vt_n) / (vt_n * c);
+    if vt2 > 0.0 { g } else { 0.0 }
+}
+
+/// Eq. 41 as a coefficient q of ω_Δ: the rolling impulse on `i` is `−q ω_Δ`,
+/// `q = min(limit, cap |ω_Δ|) / |ω_Δ|` with `limit` = ϑ_r J_n r_ij and `cap` = I_red (the
+/// regularisation of PHYSICS.md); 0 when |ω_Δ|² = `wd2` = 0.
+#[inline(always)]
+fn rolling_coefficient(limit: f64, cap: f64, wd2: f64) -> f64 {
+    let wd_n = wd2.sqrt();
+    let q = min(limit, cap * wd_n) / wd_n;
+    if wd2 > 0.0 { q } else { 0.0 }
 }
 
 /// Magnitude of the normal force of eq. 30 along −n: overlap `d`, approach rate `u` = δ̇.
@@ -298,8 +331,7 @@ impl ContactLaw {
         if TAN && frac > 0.0 {
             let (i, j) = bodies();
             let roll = || (pair.i_red, pair.r_roll);
-            let span = Span { tau: frac * dt, slip: frac * dt, cap: 1.0 };
-            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, span, roll);
+            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, frac * dt, roll);
             if let Some(jt) = jt {
                 c.impulse = add(c.impulse, jt);
             }
@@ -314,48 +346,44 @@ impl ContactLaw {
         Some(c)
     }
 
-    /// The instantaneous contact force and torques of a pair touching with overlap `d` > 0 at
-    /// separation `r` (from `i` to its partner, `dist` = |r|), for the velocity-Verlet scheme
+    /// The instantaneous contact force of a touching pair `c` for the velocity-Verlet scheme
     /// (bodies at the half step): normal eq. 30, tangential eq. 35 with the slip shared among
-    /// the contacts as in [`ContactLaw::impulse`] (h = η_t Δt Σ n_k/m_t,k), collision torque
-    /// eq. 40, rolling torque eq. 41 capped at the `I_red |ω_Δ|/Δt` that stops ω_Δ within a
-    /// step. `TAN` as for [`ContactLaw::impulse`]; the step length comes with its reciprocal
-    /// (computed once per step, not per pair).
+    /// the contacts as in [`ContactLaw::impulse`] (h = η_t Δt Σ n_k/m_t,k), the collision
+    /// torque of eq. 40 per radius. `TAN` as for [`ContactLaw::impulse`]; the rolling torque
+    /// is [`ContactLaw::rolling_torque`], for the laws that have it.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    pub fn force<const TAN: bool>(
-        &self,
-        r: V3,
-        dist: f64,
-        d: f64,
-        s: Spring,
-        roll: impl FnOnce() -> (f64, f64),
-        bodies: impl FnOnce() -> (Body, Body),
-        (dt, inv_dt): (f64, f64),
-    ) -> PairForce {
-        let n = scale(r, 1.0 / dist);
-        let (i, j) = bodies();
-        let f_n = normal_force(d, dot(sub(i.v, j.v), n), s);
-        let mut c = PairForce { force: scale(n, -f_n), ..Default::default() };
+    pub fn force<const TAN: bool>(&self, c: &Touch, dt: f64) -> TouchForce {
+        let dist = dot(c.r, c.r).sqrt();
+        let n = scale(c.r, 1.0 / dist);
+        let d = c.reach - dist;
+        let u = dot(c.dv, n);
+        let f_n = normal_force(d, u, c.spring);
+        let mut out = TouchForce { force: scale(n, -f_n), turn: [0.0; 3], f_n: f_n.abs(), overlap: d };
         if TAN {
-            // the impulse form over a whole step in touch under the normal impulse F_n Δt, per
-            // unit time
-            let span = Span { tau: 1.0, slip: dt, cap: inv_dt };
-            let (ft, torque_i, torque_j) = self.turn_impulses(n, &i, &j, f_n.abs(), s.eta, span, roll);
-            if let Some(ft) = ft {
-                c.force = add(c.force, ft);
-            }
-            (c.torque_i, c.torque_j) = (torque_i, torque_j);
+            // eqs. 26, 27: v_ij·n = (v_i − v_j)·n, the rotational part being normal to n
+            let vt = axpy(add(c.dv, cross(c.ws, n)), -u, n);
+            let h_half = 0.5 * c.spring.eta * dt * c.mobility;
+            let g = slip_coefficient(self.mu * out.f_n, c.spring.eta, dot(vt, vt), 1.0 + h_half);
+            let ft = scale(vt, if self.tangential { -g } else { 0.0 });
+            out.force = add(out.force, ft);
+            out.turn = cross(n, ft); // eq. 40
         }
-        c
+        out
+    }
+
+    /// The rolling torque on `i` (eq. 41, its opposite on `j`) of a touching pair `c` with
+    /// normal force `f_n` in magnitude, capped at the `I_red |ω_Δ|/Δt` that stops ω_Δ within a
+    /// step (`inv_dt` = 1/Δt).
+    #[inline(always)]
+    pub fn rolling_torque(&self, c: &Touch, f_n: f64, inv_dt: f64) -> V3 {
+        scale(c.wd, -rolling_coefficient(self.rolling * f_n * c.r_roll, c.i_red * inv_dt, dot(c.wd, c.wd)))
     }
 
     /// The tangential impulse on `i` (eq. 35; `None` without tangential friction or slip) and
     /// the angular impulses on `i` and `j` (eqs. 40, 41) of a contact with normal `n` (from
-    /// `i` to `j`) in touch over `span` under a normal impulse of magnitude `jn`, with the slip
+    /// `i` to `j`) in touch for `tau` under a normal impulse of magnitude `jn`, with the slip
     /// at the bodies' velocities (eqs. 26, 27) and the shared trapezoidal slip update of the
-    /// module doc; `roll` gives I_red and the rolling radius r_ij. With `jn` a force and
-    /// `span.tau` = 1, these are the force and torques.
+    /// module doc; `roll` gives I_red and the rolling radius r_ij.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn turn_impulses(
@@ -365,7 +393,7 @@ impl ContactLaw {
         j: &Body,
         jn: f64,
         eta: f64,
-        span: Span,
+        tau: f64,
         roll: impl FnOnce() -> (f64, f64),
     ) -> (Option<V3>, V3, V3) {
         let (mut jt_v, mut ang_i, mut ang_j) = (None, [0.0; 3], [0.0; 3]);
@@ -375,11 +403,8 @@ impl ContactLaw {
         let vt = axpy(vij, -dot(v_rel, n), n);
         let vt2 = dot(vt, vt);
         if self.tangential && vt2 > 0.0 {
-            let vt_n = vt2.sqrt();
-            // eq. 35, min(μ J_n, η |v_t| τ / c) / |v_t| with c = 1 + h/2, by one division
-            let c = 1.0 + 0.5 * eta * span.slip * (i.slip_mobility + j.slip_mobility);
-            let g = min(self.mu * jn * c, eta * span.tau * vt_n) / (vt_n * c);
-            let jt = scale(vt, -g);
+            let c = 1.0 + 0.5 * eta * tau * (i.slip_mobility + j.slip_mobility);
+            let jt = scale(vt, -slip_coefficient(self.mu * jn, eta * tau, vt2, c)); // eq. 35
             if self.rotation {
                 let t = cross(n, jt); // eq. 40
                 (ang_i, ang_j) = (scale(t, i.r), scale(t, j.r));
@@ -388,12 +413,12 @@ impl ContactLaw {
         }
         if self.rolling_on {
             let wd = sub(i.w, j.w);
-            let wd_n = norm(wd);
-            if wd_n > 0.0 {
+            let wd2 = dot(wd, wd);
+            if wd2 > 0.0 {
                 let (i_red, r_roll) = roll();
-                let lr = min(self.rolling * jn * r_roll, i_red * wd_n * span.cap); // eq. 41
-                ang_i = axpy(ang_i, -lr / wd_n, wd);
-                ang_j = axpy(ang_j, lr / wd_n, wd);
+                let q = rolling_coefficient(self.rolling * jn * r_roll, i_red, wd2); // eq. 41
+                ang_i = axpy(ang_i, -q, wd);
+                ang_j = axpy(ang_j, q, wd);
             }
         }
         (jt_v, ang_i, ang_j)
