@@ -273,7 +273,8 @@ fn slip_coefficient(mu_jn: f64, eta_tau: f64, vt2: f64, c: f64) -> f64 {
 
 /// Eq. 41 as a coefficient q of ω_Δ: the rolling impulse on `i` is `−q ω_Δ`,
 /// `q = min(limit, cap |ω_Δ|) / |ω_Δ|` with `limit` = ϑ_r J_n r_ij and `cap` = I_red (the
-/// regularisation of PHYSICS.md); 0 when |ω_Δ|² = `wd2` = 0.
+/// regularisation of PHYSICS.md; in force form J_n = |F_n| and `cap` = I_red/Δt, the torque
+/// that stops ω_Δ within a step); 0 when |ω_Δ|² = `wd2` = 0.
 #[inline(always)]
 fn rolling_coefficient(limit: f64, cap: f64, wd2: f64) -> f64 {
     let wd_n = wd2.sqrt();
@@ -366,7 +367,9 @@ impl ContactLaw {
             let g = slip_coefficient(self.mu * out.f_n, c.spring.eta, dot(vt, vt), 1.0 + h_half);
             let ft = scale(vt, if self.tangential { -g } else { 0.0 });
             out.force = add(out.force, ft);
-            out.turn = cross(n, ft); // eq. 40
+            if self.rotation {
+                out.turn = cross(n, ft); // eq. 40
+            }
         }
         out
     }

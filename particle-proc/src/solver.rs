@@ -21,7 +21,7 @@
 //! Each pair is evaluated once and added to both particles in the slab-coloured passes of
 //! [`crate::neighbor`], so every particle sums its contacts in an order fixed by the list and
 //! 1 and N threads give bit-identical trajectories; reductions are exact (integer sums,
-//! maxima, first indices).
+//! maxima, lowest indices).
 
 use crate::contact::{Body, ContactLaw, ContactSum, ForceSum, Pair, PairImpulse, Spring, TurnSum, damping_ratio};
 use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
@@ -239,19 +239,19 @@ struct CloseOut {
     acc_ang: Shared<V3>,
     n_contacts: Shared<u32>,
     mobility: Shared<f64>,
-    /// Per slab: largest squared speed, first non-finite velocity, the step's sums.
+    /// Per slab: largest squared speed, lowest-numbered non-finite velocity, the step's sums.
     v2: Shared<f64>,
     bad: Shared<Option<usize>>,
     sums: Shared<ForceSummary>,
     /// Per slab, the Verlet pass's overlaps (its task's pairs and walls).
     pass_sums: Shared<ForceSummary>,
     /// Per slab, with the Verlet scheme: the largest squared displacement the next drift will
-    /// make, and that of a drift inside the pass with its first particle outside the domain.
+    /// make, and that of a drift inside the pass with its lowest-numbered particle outside the domain.
     next2: Shared<f64>,
     drift: Shared<Drifted>,
 }
 
-/// The step's largest speed, first non-finite velocity and sums.
+/// The step's largest speed, lowest-numbered non-finite velocity and sums.
 #[derive(Debug, Clone, Copy, Default)]
 struct StepSummary {
     v_max: f64,
@@ -259,7 +259,7 @@ struct StepSummary {
     forces: ForceSummary,
     /// Verlet: the largest displacement of the next drift (at this step's length).
     next_move: f64,
-    /// A drift inside the pass: its first particle outside the domain, largest squared
+    /// A drift inside the pass: its lowest-numbered particle outside the domain, largest squared
     /// displacement.
     drift: Drifted,
 }
@@ -280,12 +280,13 @@ struct Scratch {
     torques: Vec<V3>,
     /// Candidates of the force pass per slab, recorded by the impulse pass.
     cands: Vec<Vec<(u32, u32)>>,
-    /// Per slab: largest squared speed, first non-finite velocity and sums of the closing passes.
+    /// Per slab: largest squared speed, lowest-numbered non-finite velocity and sums of the
+    /// closing passes.
     slab_v2: Vec<f64>,
     slab_bad: Vec<Option<usize>>,
     slab_sums: Vec<ForceSummary>,
     /// Per slab: the overlaps of the Verlet pass, the largest squared displacement of the
-    /// next drift, and a drift inside the pass's first particle outside and largest squared
+    /// next drift, and a drift inside the pass's lowest-numbered particle outside and largest squared
     /// displacement ([`CloseOut`]).
     pass_sums: Vec<ForceSummary>,
     slab_next2: Vec<f64>,
@@ -294,15 +295,15 @@ struct Scratch {
     hydro: Vec<HydroForce>,
 }
 
-/// What the force pass of a step found: the step's counters and the first particle with a
-/// non-finite velocity. All exact reductions (sums of integers, maxima, first index), so
+/// What the force pass of a step found: the step's counters and the lowest-numbered particle
+/// above the overlap limit. All exact reductions (sums of integers, maxima, lowest index), so
 /// they do not depend on the thread count.
 #[derive(Debug, Clone, Copy, Default)]
 struct ForceSummary {
     contacts: u64,
     max_overlap: f64,
     torque_held: u64,
-    /// The first particle above `collision.max_overlap` and its overlap.
+    /// The lowest-numbered particle above `collision.max_overlap` and its overlap.
     first_over: Option<(usize, f64)>,
 }
 
@@ -406,7 +407,7 @@ impl ForceSummary {
         }
     }
 
-    /// The sums of two parts (exact: integer sums, maxima, the first index).
+    /// The sums of two parts (exact: integer sums, maxima, the lowest index).
     fn merge(a: Self, b: Self) -> Self {
         Self {
             contacts: a.contacts + b.contacts,
@@ -475,11 +476,12 @@ struct Flags {
     turning: bool,
 }
 
-/// The largest squared speed and the first particle with a non-finite velocity of a slab.
+/// The largest squared speed and the lowest-numbered particle with a non-finite velocity of a
+/// slab.
 #[derive(Debug, Clone, Copy, Default)]
 struct Speeds {
     v2: f64,
-    first_bad: Lowest,
+    lowest_bad: Lowest,
     /// Verlet: the largest squared displacement of the next drift.
     next2: f64,
 }
@@ -488,14 +490,14 @@ impl Speeds {
     #[inline(always)]
     fn add(&mut self, i: usize, (v2, finite): (f64, bool)) {
         self.v2 = max(self.v2, v2); // a NaN is flagged below
-        self.first_bad.note(i, finite);
+        self.lowest_bad.note(i, finite);
     }
 
     /// # Safety
     /// Slab `sl`'s entries of `out` have no other writer (the slab's task).
     unsafe fn store(self, sl: usize, out: &CloseOut) {
         // SAFETY: by the caller's contract
-        unsafe { (*out.v2.at(sl), *out.bad.at(sl), *out.next2.at(sl)) = (self.v2, self.first_bad.get(), self.next2) };
+        unsafe { (*out.v2.at(sl), *out.bad.at(sl), *out.next2.at(sl)) = (self.v2, self.lowest_bad.get(), self.next2) };
     }
 }
 
@@ -685,7 +687,8 @@ fn wrap(x: f64, l: f64) -> f64 {
 /// [`wrap`]'s rare case, out of line (inline, the compiler evaluated it for every particle
 /// of the drift loops): the remainder by a floor, its rounding at the ends corrected (to 0,
 /// the same point within the rounding). Beyond 2⁵² l, where the remainder is not exact (a
-/// blow-up), 0; a non-finite position stays non-finite, so the drift stops.
+/// blow-up), 0; a non-finite position becomes NaN, so the drift stops (its inside test relies
+/// on NaN for x and y).
 #[cold]
 #[inline(never)]
 fn wrap_far(y: f64, l: f64) -> f64 {
@@ -1359,10 +1362,12 @@ impl Dem {
         let (mut sum, mut speeds) = (ForceSummary::default(), Speeds::default());
         let half = kick.map(|dt| 0.5 * dt);
         let fixed = &self.p.fixed[..];
+        // the list's rows index these arrays unchecked (`finish_particle` as well)
+        let n = out.x.len;
+        assert!(self.nl.built_for(n) && fixed.len() == n && self.kin.len() == n);
         for &i in &self.nl.order()[self.nl.rows(sl)] {
             let i = i as usize;
-            // SAFETY: i is a particle (the list is built for the particles, asserted by
-            // `close_step` with the lengths of the particle arrays)
+            // SAFETY: i is a particle (the list is built for the particles, asserted above)
             let fixed = unsafe { *fixed.get_unchecked(i) };
             let m = self.finish_particle::<VERLET, HYDRO, ROT, TURN>(i, fixed, hydro, out, &mut sum);
             if VERLET {
@@ -1435,8 +1440,9 @@ impl Dem {
 
     /// The drift of slab `sl`'s particles (Verlet, without hydrodynamic terms) inside the
     /// pass: phase 0 of [`Dem::close_step`] moves slabs s and s + 1 before the rows of s, which
-    /// read them (s − 1's rows, which read s as well, run in phase 1). Stores the slab's first
-    /// particle outside the domain or not finite and its largest squared displacement.
+    /// read them (s − 1's rows, which read s as well, run in phase 1). Stores the slab's
+    /// lowest-numbered particle outside the domain or not finite and its largest squared
+    /// displacement.
     fn drift_slab(&self, sl: usize, dt: f64, out: &CloseOut) {
         if self.cfg.model.rotation {
             self.drift_slab_of::<true>(sl, dt, out)
@@ -1452,11 +1458,11 @@ impl Dem {
         // handles and slices in locals: the stores below cannot change them
         let (x, v, w, acc, alpha) = (out.x, out.v, out.w, out.acc_lin, out.acc_ang);
         let (order, fixed) = (&self.nl.order()[self.nl.rows(sl)], &self.p.fixed[..]);
+        assert!(self.nl.built_for(x.len) && fixed.len() == x.len, "the list's rows index the particles");
         let mut res = Drifted::default();
         for &i in order {
             let i = i as usize;
-            // SAFETY: i is a particle (the list is built for the particles, asserted by
-            // `close_step` with the lengths of the particle arrays)
+            // SAFETY: i is a particle (the list is built for the particles, asserted above)
             if unsafe { *fixed.get_unchecked(i) } {
                 continue;
             }
@@ -1627,7 +1633,7 @@ impl Dem {
         let t_start = std::time::Instant::now();
         let dom = self.cfg.domain;
         let rotation = self.cfg.model.rotation;
-        // 1. drift and predictors; the first particle outside the domain or not finite, and
+        // 1. drift and predictors; the lowest-numbered particle outside the domain or not finite, and
         // whether one moved far enough for a new neighbour list
         let hydro_on = self.cfg.model.hydrodynamic();
         let verlet = self.cfg.scheme == Scheme::Verlet;
@@ -1948,6 +1954,31 @@ mod tests {
         (rebuilt, in_pass)
     }
 
+    /// A step that two particles fail stops naming the lower index, in both schemes, with the
+    /// Verlet drift inside the pass and in its own: two particles shot through the top wall,
+    /// and two with a non-finite velocity, one near each end of the slab order (the slabs'
+    /// results merge by the lowest index, not by the order of visit).
+    #[test]
+    fn a_failing_step_names_the_lowest_numbered_particle() {
+        for scheme in ["impulse", "verlet"] {
+            for inside in [true, false] {
+                for bad in [[0.0, 0.0, 1e6], [f64::NAN, 0.0, 0.0]] {
+                    let mut dem = dense_box_of(2, scheme, [6, 7], 300);
+                    dem.drift_in_pass = inside;
+                    steps_noting_rebuilds(&mut dem, 20);
+                    let (nl, fixed) = (&dem.nl, &dem.p.fixed);
+                    let mobile_in = |s: usize| nl.order()[nl.rows(s)].iter().map(|&i| i as usize).find(|&i| !fixed[i]);
+                    let (a, b) = (mobile_in(nl.slabs() - 1).unwrap(), mobile_in(0).unwrap());
+                    let (lo, hi) = (a.min(b), a.max(b));
+                    (dem.p.v[lo], dem.p.v[hi]) = (bad, bad);
+                    let e = dem.step(dem.cfg.dt, &FluidSource::None).unwrap_err();
+                    let case = format!("{scheme}, drift inside {inside}, v = {bad:?}: {e:?}");
+                    assert!(e.index == lo && hi > lo, "{case}, expected {lo} (not {hi})");
+                }
+            }
+        }
+    }
+
     /// The drift inside the Verlet pass and in a pass of its own give the same run bit for
     /// bit, with the neighbour rebuilds on the same steps; most steps drift inside the pass.
     /// Boxes of 2 and more slabs (phase 0 drifts both, or its own and the next; a valid box is
@@ -2014,7 +2045,7 @@ mod tests {
     }
 
     /// The step's counters are those of a direct count at the end of the step, and the overlap
-    /// stop names the first particle above the limit with its largest overlap, in both schemes:
+    /// stop names the lowest-numbered particle above the limit with its largest overlap, in both schemes:
     /// a dense box with walls and every ninth particle fixed, on 2 threads (the contacts of a
     /// particle are summed in two slabs' tasks). Overlaps within 10⁻¹² (the reach is summed
     /// in another order here).
@@ -2058,7 +2089,7 @@ mod tests {
             let y = wrap(x, l);
             assert!((0.0..l).contains(&y) && (y - want).abs() < 1e-12, "wrap({x}) = {y}, want {want}");
         }
-        assert!(wrap(f64::NAN, l).is_nan() && !wrap(f64::INFINITY, l).is_finite());
+        assert!([f64::NAN, f64::INFINITY, f64::NEG_INFINITY].iter().all(|&x| wrap(x, l).is_nan()));
         for x in [1e17, -1e17, 3e300] {
             assert!((0.0..l).contains(&wrap(x, l)), "wrap({x}) = {}", wrap(x, l));
         }
