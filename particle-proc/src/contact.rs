@@ -261,6 +261,14 @@ pub struct Pair {
     pub r_roll: f64,
 }
 
+/// The slip velocity at the contact point (eqs. 26, 27) with normal `n`: `dv` = v_i − v_j
+/// and `ws` = r_i ω_i + r_j ω_j. The rotational part `ws × n` is normal to n, so the normal
+/// part removed is (v_i − v_j)·n.
+#[inline(always)]
+fn slip_velocity(dv: V3, ws: V3, n: V3) -> V3 {
+    axpy(add(dv, cross(ws, n)), -dot(dv, n), n)
+}
+
 /// Eq. 35 as a coefficient g of the slip: the tangential impulse over a time τ in touch is
 /// `−g v_t`, `g = min(μ J_n, η τ |v_t| / c) / |v_t|` with `c = 1 + h/2` the shared trapezoidal
 /// slip update of the module doc; 0 without slip (|v_t|² = `vt2` = 0). One division.
@@ -361,8 +369,7 @@ impl ContactLaw {
         let f_n = normal_force(d, u, c.spring);
         let mut out = TouchForce { force: scale(n, -f_n), turn: [0.0; 3], f_n: f_n.abs(), overlap: d };
         if TAN {
-            // eqs. 26, 27: v_ij·n = (v_i − v_j)·n, the rotational part being normal to n
-            let vt = axpy(add(c.dv, cross(c.ws, n)), -u, n);
+            let vt = slip_velocity(c.dv, c.ws, n);
             let h_half = 0.5 * c.spring.eta * dt * c.mobility;
             let g = slip_coefficient(self.mu * out.f_n, c.spring.eta, dot(vt, vt), 1.0 + h_half);
             let ft = scale(vt, if self.tangential { -g } else { 0.0 });
@@ -400,10 +407,7 @@ impl ContactLaw {
         roll: impl FnOnce() -> (f64, f64),
     ) -> (Option<V3>, V3, V3) {
         let (mut jt_v, mut ang_i, mut ang_j) = (None, [0.0; 3], [0.0; 3]);
-        let v_rel = sub(i.v, j.v);
-        let vij = add(v_rel, cross(add(scale(i.w, i.r), scale(j.w, j.r)), n)); // eq. 26
-        // eq. 27; the rotational part of v_ij is normal to n, so v_ij·n = (v_i − v_j)·n
-        let vt = axpy(vij, -dot(v_rel, n), n);
+        let vt = slip_velocity(sub(i.v, j.v), add(scale(i.w, i.r), scale(j.w, j.r)), n);
         let vt2 = dot(vt, vt);
         if self.tangential && vt2 > 0.0 {
             let c = 1.0 + 0.5 * eta * tau * (i.slip_mobility + j.slip_mobility);

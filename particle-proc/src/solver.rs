@@ -1231,8 +1231,6 @@ impl Dem {
             motion.alpha.len(),
             n_contacts.len(),
             mobility.len(),
-            self.p.fixed.len(),
-            self.kin.len(),
         ];
         assert!(self.nl.built_for(n) && per_particle.iter().all(|&l| l == n), "particle arrays of {n} particles");
         sc.slab_v2.resize(slabs, 0.0);

@@ -180,18 +180,13 @@ impl Dem {
         sum: &mut ForceSummary,
     ) {
         let (force, d) = (c.force, c.overlap);
-        let ov = if UNI {
-            d * inv_d_uni
-        } else {
-            let (ri, rj) = self.radii::<false>(i, j, 0.0);
-            0.5 * d / ri.min(rj)
-        };
+        let (ri, rj) = self.radii::<UNI>(i, j, d_uni);
+        let ov = if UNI { d * inv_d_uni } else { 0.5 * d / ri.min(rj) };
         sum.max_overlap = max(sum.max_overlap, ov);
         if ov > self.cfg.max_overlap {
             I.then(|| sum.overlap(i, ov, self.cfg.max_overlap));
             J.then(|| sum.overlap(j, ov, self.cfg.max_overlap));
         }
-        let (ri, rj) = self.radii::<UNI>(i, j, d_uni);
         let turn = c.turn;
         // SAFETY: i and j are particles of this slab or the next one (the colouring)
         unsafe {
