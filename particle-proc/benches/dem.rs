@@ -51,8 +51,6 @@ fn lammps_box(n: usize, friction: bool, threads: usize, scheme: &str) -> Dem {
     let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
     let mut parts = Particles::default();
     let mut rng = Rng::new(4928459);
-    let gauss =
-        |rng: &mut Rng| (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (2.0 * std::f64::consts::PI * rng.uniform()).cos();
     for k in 0..n {
         for j in 0..n {
             for i in 0..n {
@@ -60,11 +58,20 @@ fn lammps_box(n: usize, friction: bool, threads: usize, scheme: &str) -> Dem {
                     let x = [(i as f64 + b[0] + 0.25) * a, (j as f64 + b[1] + 0.25) * a, (k as f64 + b[2]) * a + 0.5];
                     parts.push(x, 1.0, cfg.beta, false);
                     let m = parts.len() - 1;
-                    parts.v[m] = [0, 1, 2].map(|_| 10.0 * gauss(&mut rng)); // √(T/m) = 10
+                    parts.v[m] = [0, 1, 2].map(|_| 2.0 * rng.uniform() - 1.0);
                 }
             }
         }
     }
+    // the deck's `velocity all create 100.0 … loop geom`: uniform components (its default
+    // `dist uniform`), no net momentum (`mom yes`), scaled to T = 100 over 3N − 3 degrees of
+    // freedom (mass 1)
+    let np = parts.len() as f64;
+    let mean = parts.v.iter().fold([0.0; 3], |s, v| [s[0] + v[0], s[1] + v[1], s[2] + v[2]]).map(|c| c / np);
+    parts.v.iter_mut().for_each(|v| *v = [v[0] - mean[0], v[1] - mean[1], v[2] - mean[2]]);
+    let sum2: f64 = parts.v.iter().map(|v| v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sum();
+    let f = (100.0 * (3.0 * np - 3.0) / sum2).sqrt();
+    parts.v.iter_mut().for_each(|v| *v = v.map(|c| c * f));
     Dem::new(cfg, parts).expect("anchor box")
 }
 
@@ -96,13 +103,15 @@ struct Split {
     /// half list) per mobile particle at the end.
     touching: f64,
     pairs: f64,
+    /// Neighbour-list builds during the timed steps.
+    builds: u64,
 }
 
 fn report(name: &str, threads: usize, s: &Split) {
     let total = s.neighbors + s.contacts + s.hydro + s.integrate + s.deposition;
     let pct = |v: f64| 100.0 * v / total;
     println!(
-        "| {name} | {threads} | {:.2} M | {} | {:.2} M | {:.1} / {:.1} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % |",
+        "| {name} | {threads} | {:.2} M | {} | {:.2} M | {:.1} / {:.1} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {} |",
         s.rate / 1e6,
         s.best_block.map_or("–".to_string(), |b| format!("{:.2} M", b / 1e6)),
         s.cpu_rate / 1e6,
@@ -112,11 +121,13 @@ fn report(name: &str, threads: usize, s: &Split) {
         pct(s.contacts),
         pct(s.hydro),
         pct(s.integrate),
-        pct(s.deposition)
+        pct(s.deposition),
+        s.builds
     );
 }
 
-fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Split {
+/// The split of `dem`'s timings since they were reset and its list builds since `builds0`.
+fn split_of(dem: &Dem, builds0: u64, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Split {
     let t = dem.timings;
     Split {
         rate: psteps / wall,
@@ -129,6 +140,7 @@ fn split_of(dem: &Dem, wall: f64, cpu: f64, psteps: f64, deposition: f64) -> Spl
         deposition,
         touching: dem.stats.contacts as f64 / dem.particles().n_mobile() as f64,
         pairs: dem.neighbor_pairs() as f64 / dem.particles().n_mobile() as f64,
+        builds: dem.stats.neighbor_builds - builds0,
     }
 }
 
@@ -138,6 +150,7 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
         dem.step(1e-4, &FluidSource::None).expect("warm-up");
     }
     dem.timings = Default::default();
+    let builds0 = dem.stats.neighbor_builds;
     let (t0, c0) = (Instant::now(), cpu_seconds());
     let (steps, block) = (1000, 100);
     let mut best = f64::INFINITY;
@@ -150,7 +163,7 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
     let n = dem.particles().len();
-    Split { best_block: Some((n * block) as f64 / best), ..split_of(&dem, wall, cpu, (n * steps) as f64, 0.0) }
+    Split { best_block: Some((n * block) as f64 / best), ..split_of(&dem, builds0, wall, cpu, (n * steps) as f64, 0.0) }
 }
 
 /// The neighbour-list build alone (the `neighbours` column, per build): the anchor box after its
@@ -188,12 +201,13 @@ fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: &str) -
     let dt = dem.cfg.dt;
     dem.step(dt, &FluidSource::None).unwrap();
     dem.timings = Default::default();
+    let builds0 = dem.stats.neighbor_builds;
     let (t0, c0) = (Instant::now(), cpu_seconds());
     for _ in 0..steps {
         dem.step(dt, &FluidSource::None).expect("bed step");
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-    split_of(&dem, wall, cpu, (dem.particles().n_mobile() * steps) as f64, 0.0)
+    split_of(&dem, builds0, wall, cpu, (dem.particles().n_mobile() * steps) as f64, 0.0)
 }
 
 fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, two_step: bool) -> Split {
@@ -211,6 +225,7 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
     let dt = substeps as f64 * role.config().dt;
     let mut out = NodeFields::zeros(role.outputs(), g.n_nodes());
     let mut dep = 0.0;
+    let builds0 = role.dem().stats.neighbor_builds;
     let (t0, c0) = (Instant::now(), cpu_seconds());
     for s in 0..couplings as u64 {
         role.advance(s, s as f64 * dt, dt, fields.as_ref()).expect("advance");
@@ -222,6 +237,7 @@ fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, tw
     // deposition inside advance (φ for the bed surface) is counted in the remainder
     let mut s = split_of(
         role.dem(),
+        builds0,
         wall,
         cpu,
         (role.dem().particles().n_mobile() * couplings * substeps as usize) as f64,
@@ -242,9 +258,9 @@ fn main() {
     }
     let only = |part: &str| !args.iter().any(|a| a == "anchor" || a == "bed") || args.iter().any(|a| a == part);
     println!(
-        "| case | threads | particle-steps/s | best 100-step block | per CPU-second | contacts / listed pairs per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition |"
+        "| case | threads | particle-steps/s | best 100-step block | per CPU-second | contacts / listed pairs per particle | neighbours | contacts | hydrodynamics | integrate+rest | deposition | list builds |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     // t1 / t2: only that thread count
     let thread_counts: Vec<usize> = match args.iter().find_map(|a| a.strip_prefix('t').and_then(|t| t.parse().ok())) {
         Some(t) => vec![t],

@@ -4,9 +4,9 @@
 //!
 //! **Slabs.** The cells are grouped into layers along the periodic axis with more cells; each
 //! layer is a slab at least one cut-off wide, and their count S is 1, 2 or even. A pair is
-//! listed once, in the row of its *owner*: the lower index when both particles are in one slab
-//! (at the build), otherwise the particle of slab s for a partner in slab s + 1 (mod S; for
-//! S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
+//! listed once, in the row of its *owner*: the one earlier in the list's order (cells in order,
+//! [`cells`]) when both particles are in one slab (at the build), otherwise the particle of
+//! slab s for a partner in slab s + 1 (mod S; for S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
 //! and s + 1, so all even slabs can run at once, then all odd slabs ([`NeighborList::coloured`]):
 //! every particle receives its pair contributions in an order fixed by the list, the same for
 //! any number of threads, without atomics or per-pair buffers. Fixed–fixed pairs are left out
@@ -14,11 +14,13 @@
 
 use crate::params::Domain;
 use crate::particles::Particles;
-use crate::vec3::{V3, sub};
+use crate::vec3::V3;
 use rayon::prelude::*;
 use std::ops::Range;
 
+mod cells;
 mod groups;
+use cells::Cells;
 pub use groups::{Group, PairGroups, Sides};
 
 /// Minimum-image difference `b − a` in a periodic x–y box.
@@ -30,8 +32,8 @@ pub fn min_image(a: V3, b: V3, lx: f64, ly: f64) -> V3 {
 }
 
 /// A half neighbour list in slab order (module doc): slab `s` holds the particles
-/// `order[slab_start[s]..slab_start[s + 1]]` (ascending index); the partners of the particle
-/// `order[k]` are `list[row_start[k]..row_start[k + 1]]`.
+/// `order[slab_start[s]..slab_start[s + 1]]` (in cell order, ascending index within a cell); the
+/// partners of the particle `order[k]` are `list[row_start[k]..row_start[k + 1]]` (in cell order).
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
     slabs: usize,
@@ -57,6 +59,10 @@ pub struct NeighborList {
     /// The entries as grouped pairs, derived at each build when asked for
     /// ([`NeighborList::with_pair_groups`]).
     groups: Option<PairGroups>,
+    /// The cells of the last build, and per slab its rows' lengths and partners (buffers
+    /// reused from build to build).
+    cells: Cells,
+    slab_rows: Vec<(Vec<u32>, Vec<u32>)>,
 }
 
 /// What a row's particle needs while the list is valid (it moves by at most half the skin
@@ -69,41 +75,6 @@ pub struct RowKind {
     pub interior: bool,
     /// The particle may touch a wall.
     pub near_wall: bool,
-}
-
-/// The cells −1, 0, +1 around each of `nc` cells along one axis, unique (small boxes have
-/// < 3 cells): entry `c` holds the cells and their count.
-fn around(nc: usize, periodic: bool) -> Vec<([usize; 3], usize)> {
-    (0..nc)
-        .map(|c| {
-            let mut v = [usize::MAX; 3];
-            let mut m = 0;
-            for o in -1isize..=1 {
-                let k = c as isize + o;
-                let k = if periodic {
-                    k.rem_euclid(nc as isize) as usize
-                } else if k < 0 || k >= nc as isize {
-                    continue;
-                } else {
-                    k as usize
-                };
-                if !v[..m].contains(&k) {
-                    v[m] = k;
-                    m += 1;
-                }
-            }
-            (v, m)
-        })
-        .collect()
-}
-
-/// The cells a particle of one cell scans in the build: member ranges, the first `own` in its
-/// own slab layer (3 × 3 at most in each of two layers).
-#[derive(Debug, Clone, Copy, Default)]
-struct Stencil {
-    ranges: [(u32, u32); 18],
-    n: usize,
-    own: usize,
 }
 
 /// Slab count for `nc` cell layers: 1, 2, even, and a multiple of 4 from 8 layers on (equal
@@ -253,129 +224,20 @@ impl NeighborList {
         let d_max = p.d.iter().cloned().fold(0.0, f64::max);
         let cut = d_max + self.skin;
         self.reach_max = d_max + 2.0 * self.skin;
-        let ls = [dom.lx, dom.ly, dom.z1 - dom.z0];
-        let mut nc = ls.map(|l| ((l / cut).floor() as usize).max(1));
-        // slabs along the periodic axis with more cells
-        let a = if nc[1] >= nc[0] { 1 } else { 0 };
-        nc[a] = slab_count(nc[a]);
-        let slabs = nc[a];
-        let h = [ls[0] / nc[0] as f64, ls[1] / nc[1] as f64, ls[2] / nc[2] as f64];
-        let cell_of = |x: V3| -> [usize; 3] {
-            let cx = ((x[0] / h[0]).floor() as isize).rem_euclid(nc[0] as isize) as usize;
-            let cy = ((x[1] / h[1]).floor() as isize).rem_euclid(nc[1] as isize) as usize;
-            let cz = (((x[2] - dom.z0) / h[2]).floor().max(0.0) as usize).min(nc[2] - 1);
-            [cx, cy, cz]
-        };
-        let idx = |c: [usize; 3]| c[0] + nc[0] * (c[1] + nc[1] * c[2]);
-        let ncell = nc[0] * nc[1] * nc[2];
-        // counting sorts (stable: index order) of the particles into cells and into slabs
-        let cells: Vec<[usize; 3]> = x.par_iter().map(|x| cell_of(*x)).collect();
-        let sort = |keys: &mut dyn Iterator<Item = usize>, nk: usize| -> (Vec<u32>, Vec<u32>) {
-            let keys: Vec<usize> = keys.collect();
-            let mut start = vec![0u32; nk + 1];
-            for &c in &keys {
-                start[c + 1] += 1;
-            }
-            for c in 0..nk {
-                start[c + 1] += start[c];
-            }
-            let mut fill = start.clone();
-            let mut members = vec![0u32; keys.len()];
-            for (i, &c) in keys.iter().enumerate() {
-                members[fill[c] as usize] = i as u32;
-                fill[c] += 1;
-            }
-            (start, members)
-        };
-        let (cstart, members) = sort(&mut cells.iter().map(|c| idx(*c)), ncell);
-        let (slab_start, order) = sort(&mut cells.iter().map(|c| c[a]), slabs);
-        // positions and reach radii (d/2 + skin/2) in cell order: the scans below read memory in order
-        let packed: Vec<[f64; 4]> = members
-            .iter()
-            .map(|&m| {
-                let xm = x[m as usize];
-                [xm[0], xm[1], xm[2], 0.5 * (p.d[m as usize] + self.skin)]
-            })
-            .collect();
-        let b = 1 - a;
-        let (around_b, around_z) = (around(nc[b], true), around(nc[2], false));
-        let any_fixed = p.fixed.iter().any(|&f| f);
-        // a particle more than two cells from both periodic faces scans cells of its own image
-        // only (cell indices c ± 1 without wrap, separations below L/2): `min_image` would
-        // return the plain difference
-        let far = [2.0 * h[0], 2.0 * h[1]];
-        // per slab: the rows of its particles (in `order`), as row lengths and partners
-        let per_slab: Vec<(Vec<u32>, Vec<u32>)> = (0..slabs)
-            .into_par_iter()
-            .map(|s| {
-                let mine = &order[slab_start[s] as usize..slab_start[s + 1] as usize];
-                // the own layer (partners of higher index) and the next one (all partners),
-                // except that with 2 slabs slab 0 owns the pairs across
-                let next = match slabs {
-                    1 => None,
-                    2 if s == 1 => None,
-                    _ => Some((s + 1) % slabs),
-                };
-                // per cell (kb, kz) of this layer: the member ranges of the cells it scans, the
-                // first `own` of them in its own layer
-                let stencils: Vec<Stencil> = (0..nc[b] * nc[2])
-                    .map(|cell| {
-                        let (cb, cz) = (cell % nc[b], cell / nc[b]);
-                        let mut st = Stencil::default();
-                        for (la, own) in [(s, true)].into_iter().chain(next.map(|l| (l, false))) {
-                            let ((zs, nz), (bs, nb)) = (around_z[cz], around_b[cb]);
-                            for &kz in &zs[..nz] {
-                                for &kb in &bs[..nb] {
-                                    let mut c = [0; 3];
-                                    (c[a], c[b], c[2]) = (la, kb, kz);
-                                    let c = idx(c);
-                                    st.ranges[st.n] = (cstart[c], cstart[c + 1]);
-                                    st.n += 1;
-                                }
-                            }
-                            if own {
-                                st.own = st.n;
-                            }
-                        }
-                        st
-                    })
-                    .collect();
-                let (mut lens, mut list) = (Vec::with_capacity(mine.len()), Vec::with_capacity(8 * mine.len()));
-                for &i in mine {
-                    let iu = i as usize;
-                    let (xi, ci, fixed_i) = (x[iu], cells[iu], any_fixed && p.fixed[iu]);
-                    let ri = 0.5 * (p.d[iu] + self.skin);
-                    let interior =
-                        xi[0] > far[0] && xi[0] < dom.lx - far[0] && xi[1] > far[1] && xi[1] < dom.ly - far[1];
-                    let before = list.len();
-                    let st = &stencils[ci[b] + nc[b] * ci[2]];
-                    for (k, &(c0, c1)) in st.ranges[..st.n].iter().enumerate() {
-                        let own = k < st.own;
-                        let cell = c0 as usize..c1 as usize;
-                        for (&j, q) in members[cell.clone()].iter().zip(&packed[cell]) {
-                            if (own && j <= i) || (fixed_i && p.fixed[j as usize]) {
-                                continue;
-                            }
-                            let xj = [q[0], q[1], q[2]];
-                            let r = if interior { sub(xj, xi) } else { min_image(xi, xj, dom.lx, dom.ly) };
-                            let reach = ri + q[3];
-                            if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < reach * reach {
-                                list.push(j);
-                            }
-                        }
-                    }
-                    // ascending partners: neighbouring accesses in memory order
-                    list[before..].sort_unstable();
-                    lens.push((list.len() - before) as u32);
-                }
-                (lens, list)
-            })
-            .collect();
+        let cells = &mut self.cells;
+        cells.bin(x, p, dom, cut, self.skin);
+        let slabs = cells.slabs();
+        let cells = &self.cells;
+        let per_slab = &mut self.slab_rows;
+        per_slab.resize_with(slabs, Default::default);
+        per_slab.par_iter_mut().enumerate().for_each(|(s, (lens, list))| cells.slab_rows(s, dom, lens, list));
+        self.slab_start.clear();
+        self.slab_start.extend((0..slabs).map(|s| cells.slab(s).start as u32).chain([n as u32]));
         self.row_start.clear();
         self.row_start.reserve(n + 1);
         self.row_start.push(0);
         self.list.clear();
-        for (lens, list) in &per_slab {
+        for (lens, list) in &self.slab_rows[..slabs] {
             self.list.extend_from_slice(list);
             for l in lens {
                 let last = *self.row_start.last().unwrap();
@@ -386,24 +248,26 @@ impl NeighborList {
         // the skin; a whole one here, so that no rounding matters) and the reach for its
         // partners'
         let (m, h_skin) = (self.reach_max + self.skin, self.skin);
-        self.kind = order
-            .par_iter()
-            .map(|&i| {
-                let (xi, ri) = (x[i as usize], 0.5 * p.d[i as usize] + h_skin);
-                RowKind {
-                    interior: xi[0] > m && xi[0] < dom.lx - m && xi[1] > m && xi[1] < dom.ly - m,
-                    near_wall: xi[2] - dom.z0 < ri || dom.z1 - xi[2] < ri,
-                }
-            })
-            .collect();
-        (self.slabs, self.slab_start, self.order) = (slabs, slab_start, order);
-        if self.groups.is_some() {
-            self.groups = Some(PairGroups::of(self, p));
+        // the list's order is the cell order (the old order's buffer kept for the next binning)
+        std::mem::swap(&mut self.order, &mut self.cells.members);
+        self.kind.clear();
+        self.kind.par_extend(self.order.par_iter().map(|&i| {
+            let (xi, ri) = (x[i as usize], 0.5 * p.d[i as usize] + h_skin);
+            RowKind {
+                interior: xi[0] > m && xi[0] < dom.lx - m && xi[1] > m && xi[1] < dom.ly - m,
+                near_wall: xi[2] - dom.z0 < ri || dom.z1 - xi[2] < ri,
+            }
+        }));
+        self.slabs = slabs;
+        if let Some(mut g) = self.groups.take() {
+            g.refill(self, p);
+            self.groups = Some(g);
         }
         self.moved = 0.0;
         let extent = [dom.lx, dom.ly, dom.z0.abs(), dom.z1.abs()].into_iter().fold(0.0, f64::max);
         self.ulp_slack = 4.0 * f64::EPSILON * extent;
-        self.x_ref = x.to_vec();
+        self.x_ref.clear();
+        self.x_ref.extend_from_slice(x);
         self.builds += 1;
     }
 }
@@ -424,6 +288,31 @@ mod tests {
             p.push(x, 0.5 + 0.5 * rng.uniform(), 1.0, k % fixed_every == 0);
         }
         (dom, p)
+    }
+
+    /// A list rebuilt in the buffers of an earlier build (another box, more or fewer particles,
+    /// fixed ones or none) is the list a fresh build gives.
+    #[test]
+    fn a_rebuild_in_used_buffers_equals_a_fresh_build() {
+        let mut none_fixed = random_box(12.0, 4, 2);
+        none_fixed.1.fixed.fill(false);
+        let boxes = [random_box(7.0, 3, 5), none_fixed, random_box(2.5, 5, 3), random_box(7.0, 6, 4)];
+        let mut used = NeighborList::new(0.1).with_pair_groups();
+        for (dom, p) in &boxes {
+            used.build(&p.x, p, dom);
+            let mut fresh = NeighborList::new(0.1).with_pair_groups();
+            fresh.build(&p.x, p, dom);
+            assert_eq!((used.order(), used.list(), used.slabs()), (fresh.order(), fresh.list(), fresh.slabs()));
+            assert_eq!(
+                (&used.row_start, &used.slab_start, &used.kind),
+                (&fresh.row_start, &fresh.slab_start, &fresh.kind)
+            );
+            let (g, h) = (used.pair_groups().unwrap(), fresh.pair_groups().unwrap());
+            assert_eq!((g.pairs(), g.entries()), (h.pairs(), h.entries()));
+            for s in 0..fresh.slabs() {
+                assert!(g.groups(s).eq(h.groups(s)) && g.walls(s) == h.walls(s), "slab {s}");
+            }
+        }
     }
 
     /// Every pair within the cut-off once, owned as the module doc says, for box sizes giving

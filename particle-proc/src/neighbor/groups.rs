@@ -27,9 +27,6 @@ pub struct Group {
     pub sides: Sides,
 }
 
-/// Per slab: the pairs of each group with their list entries, and the mobile particles near a wall.
-type SlabGroups = (Vec<Vec<([u32; 2], u32)>>, Vec<u32>);
-
 const GROUPS: [Group; 6] = [
     Group { wrap: false, sides: Sides::Both },
     Group { wrap: false, sides: Sides::Row },
@@ -65,56 +62,82 @@ pub struct PairGroups {
 }
 
 impl PairGroups {
-    /// Derived from the freshly built `nl` of the particles `p`; within a group, pairs keep the
-    /// list's order (rows in slab order, partners ascending).
-    pub(super) fn of(nl: &NeighborList, p: &Particles) -> Self {
-        let per_slab: Vec<SlabGroups> = (0..nl.slabs())
+    /// Derived anew from the freshly built `nl` of the particles `p` (in the buffers of the
+    /// last derivation); within a group, pairs keep the list's order (rows in slab order,
+    /// partners in the row's order). Each group's size per slab first, then each slab fills its
+    /// part of the arrays.
+    pub(super) fn refill(&mut self, nl: &NeighborList, p: &Particles) {
+        let any_fixed = p.fixed.iter().any(|&f| f);
+        // the group of row k's entry e (without fixed particles, the row's kind alone)
+        let group = |k: usize, kind: RowKind, e: usize| {
+            let fixed = |i: u32| any_fixed && p.fixed[i as usize];
+            group_of(kind, fixed(nl.order[k]), fixed(nl.list[e]))
+        };
+        let sizes: Vec<[u32; GROUPS.len()]> = (0..nl.slabs())
             .into_par_iter()
             .map(|s| {
-                // each group's size first (no growing vectors below)
-                let mut sizes = [0usize; GROUPS.len()];
-                for (k, kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
-                    let fixed_i = p.fixed[nl.order[k] as usize];
-                    for e in nl.row(k) {
-                        sizes[group_of(*kind, fixed_i, p.fixed[nl.list[e] as usize])] += 1;
+                let mut sizes = [0; GROUPS.len()];
+                for (k, &kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
+                    if any_fixed {
+                        nl.row(k).for_each(|e| sizes[group(k, kind, e)] += 1);
+                    } else {
+                        sizes[group_of(kind, false, false)] += nl.row(k).len() as u32;
                     }
                 }
-                let mut groups: Vec<_> = sizes.iter().map(|&m| Vec::with_capacity(m)).collect();
-                let mut walls = Vec::new();
-                for (k, kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
-                    let i = nl.order[k];
-                    let fixed_i = p.fixed[i as usize];
-                    if !fixed_i && kind.near_wall {
-                        walls.push(i);
-                    }
-                    for e in nl.row(k) {
-                        let j = nl.list[e];
-                        groups[group_of(*kind, fixed_i, p.fixed[j as usize])].push(([i, j], e as u32));
-                    }
-                }
-                (groups, walls)
+                sizes
             })
             .collect();
-        let total = nl.pairs();
-        let mut g = Self {
-            wall_start: vec![0],
-            pairs: Vec::with_capacity(total),
-            entry: Vec::with_capacity(total),
-            ..Default::default()
-        };
-        for (groups, walls) in per_slab {
-            let mut starts = [0u32; GROUPS.len() + 1];
-            for (k, group) in groups.iter().enumerate() {
-                starts[k] = g.pairs.len() as u32;
-                g.pairs.extend(group.iter().map(|q| q.0));
-                g.entry.extend(group.iter().map(|q| q.1));
+        self.starts.clear();
+        let mut at = 0;
+        for sz in &sizes {
+            let mut st = [0; GROUPS.len() + 1];
+            for (k, &m) in sz.iter().enumerate() {
+                st[k] = at;
+                at += m;
             }
-            starts[GROUPS.len()] = g.pairs.len() as u32;
-            g.starts.push(starts);
-            g.walls.extend_from_slice(&walls);
-            g.wall_start.push(g.walls.len() as u32);
+            st[GROUPS.len()] = at;
+            self.starts.push(st);
         }
-        g
+        self.pairs.resize(at as usize, [0; 2]);
+        self.entry.resize(at as usize, 0);
+        // each slab's part of the arrays
+        let (mut pairs, mut entry) = (&mut self.pairs[..], &mut self.entry[..]);
+        let mut parts = Vec::with_capacity(nl.slabs());
+        for st in &self.starts {
+            let len = (st[GROUPS.len()] - st[0]) as usize;
+            let (p0, p1) = std::mem::take(&mut pairs).split_at_mut(len);
+            let (e0, e1) = std::mem::take(&mut entry).split_at_mut(len);
+            parts.push((p0, e0, st));
+            (pairs, entry) = (p1, e1);
+        }
+        let walls: Vec<Vec<u32>> = parts
+            .into_par_iter()
+            .enumerate()
+            .map(|(s, (pairs, entry, st))| {
+                let mut at = st.map(|q| (q - st[0]) as usize);
+                let mut walls = Vec::new();
+                for (k, &kind) in nl.rows(s).zip(nl.kinds(nl.rows(s))) {
+                    let i = nl.order[k];
+                    if !p.fixed[i as usize] && kind.near_wall {
+                        walls.push(i);
+                    }
+                    let g0 = group_of(kind, false, false);
+                    for e in nl.row(k) {
+                        let g = if any_fixed { group(k, kind, e) } else { g0 };
+                        (pairs[at[g]], entry[at[g]]) = ([i, nl.list[e]], e as u32);
+                        at[g] += 1;
+                    }
+                }
+                walls
+            })
+            .collect();
+        self.walls.clear();
+        self.wall_start.clear();
+        self.wall_start.push(0);
+        for w in walls {
+            self.walls.extend_from_slice(&w);
+            self.wall_start.push(self.walls.len() as u32);
+        }
     }
 
     /// The groups of slab `s`: what they share and where they lie in [`PairGroups::pairs`].

@@ -77,10 +77,11 @@ fn nearest(c: &[f64], x: f64, period: Option<f64>) -> usize {
             best = k;
         }
     }
-    if let Some(l) = period {
-        if i == c.len() && (x - l - c[0]).abs() < (c[best] - x).abs() {
-            return 0;
-        }
+    if let Some(l) = period
+        && i == c.len()
+        && (x - l - c[0]).abs() < (c[best] - x).abs()
+    {
+        return 0;
     }
     best
 }
@@ -137,11 +138,11 @@ impl CoupledSolver for Tracers {
             let k = self.node(i);
             let u: [f64; 3] = std::array::from_fn(|c| input.component(Field::Velocity, c).expect("mask checked")[k]);
             let vinf = [u[0], u[1], u[2] - self.p.w_s];
-            for c in 0..3 {
+            for (c, &vinf) in vinf.iter().enumerate() {
                 let v = self.s[3 + c][i];
-                self.drag[c][i] = (vinf[c] - v) / self.p.tau;
-                self.s[c][i] += vinf[c] * h + (v - vinf[c]) * self.p.tau * (1.0 - decay);
-                self.s[3 + c][i] = vinf[c] + (v - vinf[c]) * decay;
+                self.drag[c][i] = (vinf - v) / self.p.tau;
+                self.s[c][i] += vinf * h + (v - vinf) * self.p.tau * (1.0 - decay);
+                self.s[3 + c][i] = vinf + (v - vinf) * decay;
             }
             self.s[0][i] = self.s[0][i].rem_euclid(g.lx);
             self.s[1][i] = self.s[1][i].rem_euclid(g.ly);
