@@ -4,9 +4,9 @@
 //!
 //! **Slabs.** The cells are grouped into layers along the periodic axis with more cells; each
 //! layer is a slab at least one cut-off wide, and their count S is 1, 2 or even. A pair is
-//! listed once, in the row of its *owner*: the one earlier in the list's order (cells in order,
-//! [`cells`]) when both particles are in one slab (at the build), otherwise the particle of
-//! slab s for a partner in slab s + 1 (mod S; for S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
+//! listed once, in the row of its *owner*: the one earlier in cell order ([`cells`]) when both
+//! particles are in one slab (at the build), otherwise the particle of slab s for a partner in
+//! slab s + 1 (mod S; for S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
 //! and s + 1, so all even slabs can run at once, then all odd slabs ([`NeighborList::coloured`]):
 //! every particle receives its pair contributions in an order fixed by the list, the same for
 //! any number of threads, without atomics or per-pair buffers. Fixed–fixed pairs are left out
@@ -20,7 +20,7 @@ use std::ops::Range;
 
 mod cells;
 mod groups;
-use cells::Cells;
+use cells::{Cells, SlabRows};
 pub use groups::{Group, PairGroups, Sides};
 
 /// Minimum-image difference `b − a` in a periodic x–y box.
@@ -32,8 +32,8 @@ pub fn min_image(a: V3, b: V3, lx: f64, ly: f64) -> V3 {
 }
 
 /// A half neighbour list in slab order (module doc): slab `s` holds the particles
-/// `order[slab_start[s]..slab_start[s + 1]]` (in cell order, ascending index within a cell); the
-/// partners of the particle `order[k]` are `list[row_start[k]..row_start[k + 1]]` (in cell order).
+/// `order[slab_start[s]..slab_start[s + 1]]` (ascending index); the partners of the particle
+/// `order[k]` are `list[row_start[k]..row_start[k + 1]]` (in cell order).
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
     slabs: usize,
@@ -62,7 +62,7 @@ pub struct NeighborList {
     /// The cells of the last build, and per slab its rows' lengths and partners (buffers
     /// reused from build to build).
     cells: Cells,
-    slab_rows: Vec<(Vec<u32>, Vec<u32>)>,
+    slab_rows: Vec<SlabRows>,
 }
 
 /// What a row's particle needs while the list is valid (it moves by at most half the skin
@@ -230,14 +230,14 @@ impl NeighborList {
         let cells = &self.cells;
         let per_slab = &mut self.slab_rows;
         per_slab.resize_with(slabs, Default::default);
-        per_slab.par_iter_mut().enumerate().for_each(|(s, (lens, list))| cells.slab_rows(s, dom, lens, list));
+        per_slab.par_iter_mut().enumerate().for_each(|(s, rows)| cells.slab_rows(s, dom, rows));
         self.slab_start.clear();
         self.slab_start.extend((0..slabs).map(|s| cells.slab(s).start as u32).chain([n as u32]));
         self.row_start.clear();
         self.row_start.reserve(n + 1);
         self.row_start.push(0);
         self.list.clear();
-        for (lens, list) in &self.slab_rows[..slabs] {
+        for SlabRows { lens, list, .. } in &self.slab_rows[..slabs] {
             self.list.extend_from_slice(list);
             for l in lens {
                 let last = *self.row_start.last().unwrap();
@@ -248,8 +248,8 @@ impl NeighborList {
         // the skin; a whole one here, so that no rounding matters) and the reach for its
         // partners'
         let (m, h_skin) = (self.reach_max + self.skin, self.skin);
-        // the list's order is the cell order (the old order's buffer kept for the next binning)
-        std::mem::swap(&mut self.order, &mut self.cells.members);
+        // the list's order (the old order's buffer kept for the next binning)
+        std::mem::swap(&mut self.order, &mut self.cells.by_slab);
         self.kind.clear();
         self.kind.par_extend(self.order.par_iter().map(|&i| {
             let (xi, ri) = (x[i as usize], 0.5 * p.d[i as usize] + h_skin);

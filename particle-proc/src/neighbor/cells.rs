@@ -54,6 +54,17 @@ struct Stencil {
     wrap: bool,
 }
 
+/// The rows of one slab ([`Cells::slab_rows`]): partner counts and partners in the list's
+/// order, and as scanned, in cell order (with each row's start); buffers kept between builds.
+#[derive(Debug, Clone, Default)]
+pub(super) struct SlabRows {
+    pub(super) lens: Vec<u32>,
+    pub(super) list: Vec<u32>,
+    cell_lens: Vec<u32>,
+    cell_list: Vec<u32>,
+    cell_start: Vec<u32>,
+}
+
 /// Particles binned into cells (module doc), with what the scan reads in cell order; the
 /// buffers are kept from build to build.
 #[derive(Debug, Clone, Default)]
@@ -65,7 +76,11 @@ pub(super) struct Cells {
     /// Where each cell's members start in cell order, and the end.
     start: Vec<u32>,
     /// Particle indices in cell order (stable: ascending within a cell).
-    pub(super) members: Vec<u32>,
+    members: Vec<u32>,
+    /// Each particle's position in cell order.
+    pos: Vec<u32>,
+    /// Particle indices by slab, ascending within a slab: the list's order.
+    pub(super) by_slab: Vec<u32>,
     /// Position and reach radius (d/2 + skin/2) in cell order.
     packed: Vec<[f64; 4]>,
     /// Fixed flags in cell order (empty when no particle is fixed).
@@ -111,6 +126,20 @@ impl Cells {
             self.members[*f as usize] = i as u32;
             *f += 1;
         }
+        self.pos.resize(x.len(), 0);
+        for (m, &i) in self.members.iter().enumerate() {
+            self.pos[i as usize] = m as u32;
+        }
+        // by slab (a cell's slab: its index over the cells per layer), index order within
+        let per_layer = (nc[b] * nc[2]) as u32;
+        self.fill.clear();
+        self.fill.extend((0..nc[a]).map(|s| start[s * per_layer as usize]));
+        self.by_slab.resize(x.len(), 0);
+        for (i, &c) in self.keys.iter().enumerate() {
+            let f = &mut self.fill[(c / per_layer) as usize];
+            self.by_slab[*f as usize] = i as u32;
+            *f += 1;
+        }
         self.packed.clear();
         self.packed.extend(self.members.iter().map(|&m| {
             let (xm, dm) = (x[m as usize], p.d[m as usize]);
@@ -137,11 +166,12 @@ impl Cells {
         cb + self.nc[self.b] * (cz + self.nc[2] * ca)
     }
 
-    /// The rows of slab `s`'s particles, in cell order, into `lens` and `list`: per particle its
-    /// partner count, and the partners — every particle of its own layer later in cell order and every particle
-    /// of the next layer (none for the last of 2 slabs: slab 0's scan of layer 1 covers both
-    /// sides), within the reach (d_i + d_j)/2 + skin, fixed–fixed pairs left out.
-    pub(super) fn slab_rows(&self, s: usize, dom: &Domain, lens: &mut Vec<u32>, list: &mut Vec<u32>) {
+    /// The rows of slab `s`'s particles in the list's order (ascending index, [`Cells::by_slab`])
+    /// into `out`: per particle its partner count, and the partners in cell order — every
+    /// particle of its own layer later in cell order and every particle of the next layer (none
+    /// for the last of 2 slabs: slab 0's scan of layer 1 covers both sides), within the reach
+    /// (d_i + d_j)/2 + skin, fixed–fixed pairs left out. Scanned cell by cell, then reordered.
+    pub(super) fn slab_rows(&self, s: usize, dom: &Domain, out: &mut SlabRows) {
         let (nc, a, b) = (self.nc, self.a, self.b);
         let slabs = nc[a];
         let next = match slabs {
@@ -151,6 +181,7 @@ impl Cells {
         };
         let (runs_b, runs_z) = (runs(nc[b], true), runs(nc[2], false));
         let rows = self.slab(s);
+        let (lens, list) = (&mut out.cell_lens, &mut out.cell_list);
         lens.clear();
         list.clear();
         list.reserve(8 * rows.len());
@@ -186,6 +217,19 @@ impl Cells {
                     lens.push(n as u32);
                 }
             }
+        }
+        // the rows in index order
+        out.cell_start.clear();
+        out.cell_start.push(0);
+        for &l in lens.iter() {
+            out.cell_start.push(out.cell_start.last().unwrap() + l);
+        }
+        out.lens.clear();
+        out.list.clear();
+        for &i in &self.by_slab[rows.clone()] {
+            let m = self.pos[i as usize] as usize - rows.start;
+            out.lens.push(lens[m]);
+            out.list.extend_from_slice(&list[out.cell_start[m] as usize..out.cell_start[m + 1] as usize]);
         }
     }
 
