@@ -156,9 +156,8 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
     let mut best = f64::INFINITY;
     for _ in 0..steps / block {
         let tb = Instant::now();
-        for _ in 0..block {
-            dem.step(1e-4, &FluidSource::None).expect("anchor step");
-        }
+        // one job of the solver's pool per block (as the deck's runs of 100 steps)
+        dem.steps_with(block, 1e-4, &FluidSource::None, |_| {}).expect("anchor step");
         best = best.min(tb.elapsed().as_secs_f64());
     }
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
