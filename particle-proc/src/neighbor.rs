@@ -4,9 +4,9 @@
 //!
 //! **Slabs.** The cells are grouped into layers along the periodic axis with more cells; each
 //! layer is a slab at least one cut-off wide, and their count S is 1, 2 or even. A pair is
-//! listed once, in the row of its *owner*: the one earlier in cell order ([`cells`]) when both
-//! particles are in one slab (at the build), otherwise the particle of slab s for a partner in
-//! slab s + 1 (mod S; for S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
+//! listed once, in the row of its *owner*: the one earlier in cell order (the cells numbered
+//! slab by slab) when both particles are in one slab (at the build), otherwise the particle of
+//! slab s for a partner in slab s + 1 (mod S; for S = 2, the particle of slab 0). The rows of slab s then write only to particles of slabs s
 //! and s + 1, so all even slabs can run at once, then all odd slabs ([`NeighborList::coloured`]):
 //! every particle receives its pair contributions in an order fixed by the list, the same for
 //! any number of threads, without atomics or per-pair buffers. Fixed–fixed pairs are left out
@@ -218,7 +218,9 @@ impl NeighborList {
     /// Rebuild at the positions `x` of the particles `p` (normally `p.x`; a restart passes the
     /// reference positions of the list it continues): pairs with centre distance
     /// < (d_i + d_j)/2 + skin, each once (module doc). The list depends on `x`, the
-    /// diameters, fixed flags, skin and domain only.
+    /// diameters, fixed flags, skin and domain only. The positions' x and y must lie in
+    /// `[0, l_x) × [0, l_y)`, as the solver keeps them (the cells of a position decide whether
+    /// its separations need the minimum image).
     pub fn build(&mut self, x: &[V3], p: &Particles, dom: &Domain) {
         let n = p.len();
         let d_max = p.d.iter().cloned().fold(0.0, f64::max);
@@ -288,6 +290,24 @@ mod tests {
             p.push(x, 0.5 + 0.5 * rng.uniform(), 1.0, k % fixed_every == 0);
         }
         (dom, p)
+    }
+
+    /// A particle just below the periodic face (where x·n/l rounds up to n) pairs with one just
+    /// above the opposite face, in a box of 6 × 6 cells whose interior cells take plain
+    /// differences (the position is one `wrap` gives for −2⁻⁵⁰).
+    #[test]
+    fn a_particle_just_below_a_periodic_face_keeps_its_partner_across_it() {
+        let dom = Domain { lx: 6.6, ly: 7.5, z0: 0.0, z1: 3.0 };
+        let below = 7.5 - 2f64.powi(-50);
+        assert_eq!(below * (6.0 / 7.5), 6.0, "the case rounds up");
+        for (a, b) in [([3.3, below, 1.5], [3.3, 0.1, 1.5]), ([3.3, 0.1, 1.5], [3.3, below, 1.5])] {
+            let mut p = Particles::default();
+            p.push(a, 1.0, 1.0, false);
+            p.push(b, 1.0, 1.0, false);
+            let mut nl = NeighborList::new(0.1);
+            nl.build(&p.x, &p, &dom);
+            assert_eq!((nl.slabs(), nl.pairs()), (6, 1), "{a:?} {b:?}");
+        }
     }
 
     /// A list rebuilt in the buffers of an earlier build (another box, more or fewer particles,

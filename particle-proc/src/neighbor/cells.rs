@@ -102,7 +102,10 @@ impl Cells {
         (self.nc, self.a, self.b) = (nc, a, b);
         let inv_h = [0, 1, 2].map(|k| nc[k] as f64 / ls[k]);
         let cell_of = |x: &V3| -> u32 {
-            let c = [0, 1].map(|k| ((x[k] * inv_h[k]).floor() as isize).rem_euclid(nc[k] as isize) as usize);
+            // x, y in [0, l) (`NeighborList::build`): the cell by the product, clamped, as
+            // x·nc/l rounds up to nc just below l (a particle there belongs to the last cell;
+            // wrapped to the first, a stencil without periodic images would miss its pairs)
+            let c = [0, 1].map(|k| ((x[k] * inv_h[k]).floor().max(0.0) as usize).min(nc[k] - 1));
             let cz = (((x[2] - dom.z0) * inv_h[2]).floor().max(0.0) as usize).min(nc[2] - 1);
             (c[b] + nc[b] * (cz + nc[2] * c[a])) as u32
         };
@@ -189,8 +192,10 @@ impl Cells {
             for (cb, &(br, nb)) in runs_b.iter().enumerate() {
                 // the cell's stencil: member ranges of the runs in each z-layer around it
                 let mut st = Stencil {
-                    // no periodic image in reach: the runs along b do not wrap (3 cells, all
-                    // separations below L/2 from 4 cells on), the next layer is not across the face
+                    // no periodic image in reach: the runs along b do not wrap and the next layer
+                    // is not across the face, so that every separation along b and along a is
+                    // below 2h ≤ L/2 from 4 cells (and slabs) on: the plain difference is the
+                    // minimum image (with each particle in the cell of its position)
                     wrap: !(nc[b] >= 4 && (1..nc[b] - 1).contains(&cb) && slabs >= 4 && s + 1 < slabs),
                     ..Default::default()
                 };
