@@ -128,9 +128,9 @@ fn main() {
         t += dt;
         let u = &fluid.solver().state.u;
         let (mut wm, mut wk) = (0.0f64, 0);
-        for node in 0..n {
-            if u[2][node].abs() > wm {
-                (wm, wk) = (u[2][node].abs(), node / plane);
+        for (node, w) in u[2][..n].iter().enumerate() {
+            if w.abs() > wm {
+                (wm, wk) = (w.abs(), node / plane);
             }
         }
         let z = |k: usize| grid.z[k];
