@@ -55,12 +55,12 @@ struct Stencil {
 }
 
 /// The rows of one slab ([`Cells::slab_rows`]): partner counts and partners in the list's
-/// order, and as scanned, in cell order (with each row's start); buffers kept between builds.
+/// order, and as scanned, in cell order (each row's start, and the end); buffers kept between
+/// builds.
 #[derive(Debug, Clone, Default)]
 pub(super) struct SlabRows {
     pub(super) lens: Vec<u32>,
     pub(super) list: Vec<u32>,
-    cell_lens: Vec<u32>,
     cell_list: Vec<u32>,
     cell_start: Vec<u32>,
 }
@@ -88,6 +88,9 @@ pub(super) struct Cells {
     /// The binning's cell of each particle, and the sort's fill pointers.
     keys: Vec<u32>,
     fill: Vec<u32>,
+    /// The runs of cells around each cell along the fastest axis and along z ([`runs`]).
+    runs_b: Vec<([(usize, usize); 2], usize)>,
+    runs_z: Vec<([(usize, usize); 2], usize)>,
 }
 
 impl Cells {
@@ -100,6 +103,7 @@ impl Cells {
         let b = 1 - a;
         nc[a] = super::slab_count(nc[a]);
         (self.nc, self.a, self.b) = (nc, a, b);
+        (self.runs_b, self.runs_z) = (runs(nc[b], true), runs(nc[2], false));
         let inv_h = [0, 1, 2].map(|k| nc[k] as f64 / ls[k]);
         let cell_of = |x: &V3| -> u32 {
             // x, y in [0, l) (`NeighborList::build`): the cell by the product, clamped, as
@@ -182,14 +186,14 @@ impl Cells {
             2 if s == 1 => None,
             _ => Some((s + 1) % slabs),
         };
-        let (runs_b, runs_z) = (runs(nc[b], true), runs(nc[2], false));
         let rows = self.slab(s);
-        let (lens, list) = (&mut out.cell_lens, &mut out.cell_list);
-        lens.clear();
+        let (starts, list) = (&mut out.cell_start, &mut out.cell_list);
+        starts.clear();
+        starts.push(0);
         list.clear();
         list.reserve(8 * rows.len());
-        for (cz, &(zr, nz)) in runs_z.iter().enumerate() {
-            for (cb, &(br, nb)) in runs_b.iter().enumerate() {
+        for (cz, &(zr, nz)) in self.runs_z.iter().enumerate() {
+            for (cb, &(br, nb)) in self.runs_b.iter().enumerate() {
                 // the cell's stencil: member ranges of the runs in each z-layer around it
                 let mut st = Stencil {
                     // no periodic image in reach: the runs along b do not wrap and the next layer
@@ -219,22 +223,18 @@ impl Cells {
                     let n = self.scan(m, &st, dom, list);
                     // SAFETY: `scan` initialised the n entries after `before`
                     unsafe { list.set_len(before + n) };
-                    lens.push(n as u32);
+                    starts.push(list.len() as u32);
                 }
             }
         }
         // the rows in index order
-        out.cell_start.clear();
-        out.cell_start.push(0);
-        for &l in lens.iter() {
-            out.cell_start.push(out.cell_start.last().unwrap() + l);
-        }
         out.lens.clear();
         out.list.clear();
         for &i in &self.by_slab[rows.clone()] {
             let m = self.pos[i as usize] as usize - rows.start;
-            out.lens.push(lens[m]);
-            out.list.extend_from_slice(&list[out.cell_start[m] as usize..out.cell_start[m + 1] as usize]);
+            let row = starts[m] as usize..starts[m + 1] as usize;
+            out.lens.push(row.len() as u32);
+            out.list.extend_from_slice(&list[row]);
         }
     }
 
