@@ -51,7 +51,7 @@ fn main() {
     let profile: u64 = std::env::var("PROFILE").ok().map_or(0, |s| s.parse().unwrap());
     let fcfg = scene.fluid.as_ref().expect("[fluid]").validate().expect("fluid cfg");
     let mut fluid = FluidRole::new(fcfg, scene.fluid_outputs(), scene.two_way()).expect("fluid");
-    let mut part = ParticleRole::from_params(&scene.particles().expect("[particles]")).expect("particles");
+    let mut part = ParticleRole::from_config(scene.dem().expect("[particles]").clone()).expect("particles");
     let grid = fluid.grid().unwrap().clone();
     part.set_grid(grid.clone()).expect("grid");
     let n = grid.n_nodes();

@@ -136,9 +136,9 @@ pub fn analyze(recording: &Path, out: &Path, from_time: Option<f64>) -> Result<A
     let meta = read_metadata(recording).map_err(|e| err(e.to_string()))?;
     let scene = Scene::parse(meta.get("scene").ok_or_else(|| err("no scene".into()))?, "recorded")
         .map_err(|e| err(e.to_string()))?;
-    let params = scene.particles().ok_or_else(|| err("the run has no DEM particles".into()))?;
-    let derived = params.validate().map_err(|e| err(e.to_string()))?.derived();
-    let (theta, d_p) = (params.physics.shields, params.physics.d_p);
+    let cfg = scene.dem().ok_or_else(|| err("the run has no DEM particles".into()))?;
+    let derived = cfg.derived();
+    let (theta, d_p) = (cfg.shields, cfg.d_p);
     let messages = read_all(recording).map_err(|e| err(e.to_string()))?;
     let mut grid = None;
     let mut bed = Vec::new();

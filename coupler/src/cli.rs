@@ -45,6 +45,10 @@ enum Cmd {
         /// …written at this step; the run continues to `run.steps`.
         #[arg(long, requires = "restart")]
         from: Option<u64>,
+        /// End this leg after this step (checkpointed there; continue with `--restart
+        /// OUT/checkpoints --from STEP`).
+        #[arg(long)]
+        until: Option<u64>,
         /// Output directory: run.mcap, summary.json, scene.toml.
         #[arg(long, default_value = "runs/latest")]
         out: PathBuf,
@@ -110,11 +114,16 @@ enum Cmd {
     Serve(transport::shell::ServeArgs),
 }
 
+/// Loads a scene (the embedded default without a path) and prints what a migration moved.
 fn load(scene: &Option<PathBuf>) -> Result<Scene> {
-    Ok(match scene {
+    let s = match scene {
         Some(p) => Scene::load(p)?,
         None => Scene::parse(DEFAULT_SCENE, "default (embedded)")?,
-    })
+    };
+    for n in &s.notes {
+        eprintln!("note: {n}");
+    }
+    Ok(s)
 }
 
 fn launch(scene: &Scene, out: &std::path::Path) -> Result<Launch> {
@@ -125,6 +134,7 @@ fn launch(scene: &Scene, out: &std::path::Path) -> Result<Launch> {
         particle: pick(&scene.executables.particle),
         checkpoint_dir: out.join("checkpoints"),
         restart: None,
+        until: None,
     })
 }
 
@@ -136,10 +146,12 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
         "particle" => Role::Particle,
         other => anyhow::bail!("--role {other}: allowed fluid, particle"),
     };
+    for n in &scene.notes {
+        eprintln!("note: {n}");
+    }
     // Each solver runs on its own pool of `threads` (its section's key).
     let mut solver = crate::roles::build(&scene, role)?;
-    let with_peer = handshake::roles(&scene).len() == 2;
-    match transport::shell::run(args, solver.as_mut(), &text, with_peer) {
+    match transport::shell::run(args, solver.as_mut(), &text) {
         // Already reported to the coupler through the status stream, which prints it once.
         Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
         r => r.with_context(|| format!("{role} solver")),
@@ -150,10 +162,14 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Cmd::Run { scene, out, quiet, restart, from } => (|| {
+        Cmd::Run { scene, out, quiet, restart, from, until } => (|| {
             let scene = load(&scene)?;
             let mut l = launch(&scene, &out)?;
             l.restart = restart.zip(from);
+            if let (Some(u), Some(f)) = (until, from) {
+                anyhow::ensure!(u > f, "--until {u}: allowed a step after --from {f}");
+            }
+            l.until = until;
             let summary = handshake::run(&scene, &out, &l, !quiet)?;
             let p = &summary.per_step;
             println!(

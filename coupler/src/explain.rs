@@ -28,7 +28,7 @@ pub fn explain(scene: &Scene) -> Value {
     if let Some(f) = &scene.fluid {
         let cfg = f.validate().expect("validated scene");
         let d = cfg.derived();
-        re_tau = Some(f.re_tau);
+        re_tau = Some(scene.domain.re_tau);
         grid_points = Some(d.grid_points);
         put("element_points", json!(d.element_points));
         put("min_spacing", json!(d.min_spacing));
@@ -36,15 +36,14 @@ pub fn explain(scene: &Scene) -> Value {
         put("dt_cfl_velocity", json!(U_CFL));
     }
     if let Some(p) = &scene.prescribed_flow {
-        re_tau = Some(p.re_tau);
+        re_tau = Some(scene.domain.re_tau);
         grid_points = Some(p.nodes.iter().product::<usize>());
     }
-    if let Some(p) = scene.particles() {
-        let cfg = p.validate().expect("validated scene");
+    if let Some(cfg) = scene.dem() {
         let d = cfg.derived();
-        re_tau = Some(p.physics.re_tau);
-        put("d_p", json!(p.physics.d_p));
-        put("Theta", json!(p.physics.shields));
+        re_tau = Some(scene.domain.re_tau);
+        put("d_p", json!(cfg.d_p));
+        put("Theta", json!(cfg.shields));
         put("Ga", json!(d.ga));
         put("theta_cr", json!(d.theta_cr));
         put("Theta/theta_cr", json!(d.shields_over_critical));

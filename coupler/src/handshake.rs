@@ -22,6 +22,9 @@ pub struct Launch {
     pub checkpoint_dir: PathBuf,
     /// Restart: the checkpoint directory and step to continue from.
     pub restart: Option<(PathBuf, u64)>,
+    /// End this leg after this step (before `run.steps`), with a checkpoint there, so that a
+    /// long run is a chain of legs (`--until`).
+    pub until: Option<u64>,
 }
 
 /// Time split as `summary.json` reports it (seconds).
@@ -123,6 +126,8 @@ struct Coupling<'a> {
     steps_done: u64,
     /// First step (0, or the checkpoint's step on restart).
     start: u64,
+    /// Last step of this leg (`Launch::until`).
+    launch_until: Option<u64>,
 }
 
 /// Runs a scene: spawns the solvers, drives the handshake, records to `out/run.mcap`,
@@ -160,7 +165,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             Role::Particle => &launch.particle,
         };
         let mut args = serve_args(
-            r,
+            &scene.role_spec(r),
             &prefix,
             &scene_path,
             scene.run.timeout.max(scene.run.setup_timeout),
@@ -186,6 +191,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         progress,
         steps_done: 0,
         start: launch.restart.as_ref().map_or(0, |r| r.1),
+        launch_until: launch.until,
     };
     let mut result = c.drive();
     if let Err(e) = &result {
@@ -299,7 +305,8 @@ impl Coupling<'_> {
         self.await_status(all, StatusKind::Ready, 0)?;
         self.send(self.control(Command::Init, all, start, start))?;
         self.await_status(all, StatusKind::Done, start)?;
-        let steps = self.scene.run.steps;
+        let steps = self.launch_until.map_or(self.scene.run.steps, |u| u.min(self.scene.run.steps));
+        let release = self.scene.release_step();
         let has = |r: Role| all & bit(r) != 0;
         let started = Instant::now();
         let mut last_print = Instant::now();
@@ -325,7 +332,8 @@ impl Coupling<'_> {
             }
             self.steps_done = step + 1;
             let every = self.scene.record.checkpoint_every;
-            if every > 0 && (step + 1) % every == 0 {
+            let leg_end = step + 1 == steps && steps < self.scene.run.steps;
+            if every > 0 && (step + 1) % every == 0 || release == Some(step + 1) || leg_end {
                 self.send(self.control(Command::Checkpoint, all, step + 1, step + 1))?;
                 self.await_status(all, StatusKind::Done, step + 1)?;
             }

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod explain;
 pub mod export;
 pub mod handshake;
+pub mod migrate;
 pub mod plane;
 pub mod record;
 pub mod replay;

@@ -2,6 +2,7 @@
 //! subscriber and a waker per solver, the solver processes, and event-based waits for status
 //! with a timeout and liveness checks.
 
+use crate::scene::RoleSpec;
 use crate::supervise::{SuperviseError, Supervisor};
 use schemas::solver::Role;
 use schemas::wire::{Command, Control, Status, StatusKind, untext};
@@ -51,14 +52,16 @@ fn names(mask: u32) -> String {
         .join(", ")
 }
 
-/// Arguments of a solver process: `serve --role R --prefix P --scene F --timeout T`.
+/// Arguments of a solver process: `serve --role R --prefix P --scene F --timeout T`, and its
+/// role spec's flags (`--peer`, `--two-way`).
 pub fn serve_args(
-    role: Role,
+    spec: &RoleSpec,
     prefix: &RunPrefix,
     scene: &Path,
     timeout: f64,
     checkpoints: Option<&PathBuf>,
 ) -> Vec<String> {
+    let role = spec.role;
     let mut args = vec![
         "serve".to_string(),
         "--role".into(),
@@ -70,6 +73,12 @@ pub fn serve_args(
         "--timeout".into(),
         timeout.to_string(),
     ];
+    if spec.peer {
+        args.push("--peer".into());
+    }
+    if spec.two_way {
+        args.push("--two-way".into());
+    }
     if let Some(dir) = checkpoints {
         args.extend(["--checkpoint-dir".into(), dir.display().to_string()]);
     }

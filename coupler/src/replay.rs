@@ -183,7 +183,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         _ => (std::env::current_exe().map_err(|e| ioerr(&e))?, Vec::new()),
     };
     args.extend(serve_args(
-        role,
+        &scene.role_spec(role),
         &prefix,
         &scene_path,
         scene.run.timeout.max(scene.run.setup_timeout),

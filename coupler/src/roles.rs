@@ -25,9 +25,9 @@ pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamE
             Err(ParamError::new("fluid", "absent", "a [fluid] or [prescribed_flow] section"))
         }
         Role::Particle => {
-            if let Some(p) = scene.particles() {
-                let role =
-                    ParticleRole::from_params(&p).map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
+            if let Some(cfg) = scene.dem() {
+                let role = ParticleRole::from_config(cfg.clone())
+                    .map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
                 return Ok(Box::new(role));
             }
             if scene.external_particles.is_some() {

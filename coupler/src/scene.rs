@@ -1,19 +1,25 @@
 //! The scene file (TOML): types, defaults (written once, here and in the solvers' parameter
 //! types) and the one validation pass (DESIGN.md, "Determinism, checkpoints, errors").
 //!
-//! Sections: `[run]`, `[record]`, `[executables]`, `[coupling]`, and the solvers: the fluid is
-//! `[fluid]` (the SEM, [`FluidParams`]) or `[prescribed_flow]` (an analytic flow,
-//! [`PrescribedParams`]); the particles are `[particles]` (the DEM, [`ParticleParams`]) or
-//! `[external_particles]` (another executable, `executables.particle`, whose keys are passed
-//! through). Every table denies unknown keys; errors name the key path, value and range.
-//! The *effective* scene — after defaults, with the coupling field set resolved from the
-//! chosen models — is what the solver processes read and what the recording stores.
+//! Sections: `[run]`, `[record]`, `[executables]`, `[coupling]`, `[domain]` (the box, Re_τ and
+//! the driving, which both solvers read: [`Domain`]), and the solvers: the fluid is `[fluid]`
+//! (the SEM, [`FluidParams`]) or `[prescribed_flow]` (an analytic flow, [`PrescribedParams`]);
+//! the particles are `[particles]` (the DEM, [`ParticleParams`]) or `[external_particles]`
+//! (another executable, `executables.particle`, whose keys are passed through). Every table
+//! denies unknown keys; errors name the key path, value and range.
+//!
+//! A scene is read once: one TOML parse into typed sections (closed choices are enums), the
+//! keys that moved to `[domain]` migrated from older files ([`crate::migrate`]), then one
+//! validation pass that also resolves the coupling and keeps the DEM's validated [`Config`].
+//! The *effective* scene — after defaults, with the coupling resolved — is what the solver
+//! processes read and what the recording stores; each role's [`RoleSpec`] is derived from it.
 
 use fluid_proc::params::FluidParams;
 use fluid_proc::prescribed::PrescribedParams;
-use particle_proc::params::ParticleParams;
+use particle_proc::params::{Config, Coupling, ParticleParams};
 use schemas::error::check;
-use schemas::{Field, FieldMask, ParamError};
+use schemas::solver::Role;
+use schemas::{Domain, Field, FieldMask, ParamError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -133,22 +139,36 @@ pub struct Scene {
     pub executables: Executables,
     #[serde(default)]
     pub coupling: CouplingParams,
+    /// The box, Re_τ and the driving, for both solvers (copied into each solver section's
+    /// `domain` by the validation pass).
+    #[serde(default)]
+    pub domain: Domain,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fluid: Option<FluidParams>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prescribed_flow: Option<PrescribedParams>,
-    /// The DEM's `[particles]` table, kept as written (typed and validated in
-    /// [`Scene::parse`]; see [`Scene::particles`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub particles: Option<toml::Table>,
+    pub particles: Option<ParticleParams>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub external_particles: Option<ExternalParticles>,
+    /// The DEM's validated parameters (with `[particles]`), from the validation pass.
+    #[serde(skip)]
+    dem: Option<Config>,
+    /// What the migration of an older scene file moved, one line per key, for the user.
+    #[serde(skip)]
+    pub notes: Vec<String>,
 }
 
-/// The DEM section, typed (for the errors with line and column that `toml` gives).
-#[derive(Deserialize)]
-struct TypedParticles {
-    particles: Option<ParticleParams>,
+/// What one solver role is given: the fields it reads and publishes, whether it feeds back,
+/// and whether the other solver takes part. Derived once from the effective scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RoleSpec {
+    pub role: Role,
+    pub inputs: FieldMask,
+    pub outputs: FieldMask,
+    pub two_way: bool,
+    /// The other solver takes part (false for a dry granular or a pure-fluid scene).
+    pub peer: bool,
 }
 
 fn parse_field(key: &str, name: &str) -> Result<Field, ParamError> {
@@ -163,19 +183,18 @@ fn fluid_fields() -> FieldMask {
     FieldMask::of(&[Field::Velocity, Field::PressureGradient, Field::Vorticity, Field::MaterialAcceleration])
 }
 
-/// The fields the DEM's enabled models read, and whether it feeds back.
-fn dem_needs(p: &ParticleParams) -> Result<(FieldMask, bool), ParamError> {
-    let cfg = p.validate().map_err(|e| e.within("particles"))?;
-    Ok((cfg.model.fluid_fields(), cfg.model.coupling == particle_proc::params::Coupling::TwoWay))
-}
-
 impl Scene {
-    /// Parses and validates; `origin` names the source in messages.
+    /// Parses, migrates and validates; `origin` names the source in messages.
     pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
         let perr = |e: toml::de::Error| SceneError::Parse { origin: origin.to_string(), message: e.to_string() };
-        let scene: Scene = toml::from_str(text).map_err(perr)?;
-        let dem = toml::from_str::<TypedParticles>(text).map_err(perr)?.particles;
-        scene.validated(dem.as_ref()).map_err(|error| SceneError::Invalid { origin: origin.to_string(), error })
+        let invalid = |error| SceneError::Invalid { origin: origin.to_string(), error };
+        let mut table: toml::Table = toml::from_str(text).map_err(perr)?;
+        let notes = crate::migrate::domain_keys(&mut table).map_err(invalid)?;
+        // From the text when nothing moved: its errors carry line and column.
+        let mut scene: Scene =
+            if notes.is_empty() { toml::from_str(text).map_err(perr)? } else { table.try_into().map_err(perr)? };
+        scene.notes = notes;
+        scene.validated().map_err(invalid)
     }
 
     pub fn load(path: &Path) -> Result<Self, SceneError> {
@@ -184,16 +203,25 @@ impl Scene {
         Self::parse(&text, &path.display().to_string())
     }
 
-    /// The DEM parameters (`None` without a `[particles]` section); their coupling mode is
-    /// the one the scene resolved (written into the effective scene, so that a particle
-    /// process reading `[particles]` alone sees it too).
-    pub fn particles(&self) -> Option<ParticleParams> {
-        let t = self.particles.as_ref()?;
-        Some(toml::Value::Table(t.clone()).try_into().expect("validated in Scene::parse"))
+    /// The DEM's validated parameters (`None` without a `[particles]` section); their
+    /// coupling mode is the one the scene resolved.
+    pub fn dem(&self) -> Option<&Config> {
+        self.dem.as_ref()
     }
 
-    /// The one validation pass; resolves the coupling field set.
-    fn validated(mut self, dem: Option<&ParticleParams>) -> Result<Self, ParamError> {
+    /// The one validation pass: gives each solver section the domain, resolves the coupling
+    /// field set and mode, and keeps the DEM's [`Config`].
+    fn validated(mut self) -> Result<Self, ParamError> {
+        self.domain.validate().map_err(|e| e.within("domain"))?;
+        if let Some(f) = self.fluid.as_mut() {
+            f.domain = self.domain.clone();
+        }
+        if let Some(p) = self.prescribed_flow.as_mut() {
+            p.domain = self.domain.clone();
+        }
+        if let Some(p) = self.particles.as_mut() {
+            p.domain = self.domain.clone();
+        }
         let r = &self.run;
         check::positive("run.dt", r.dt)?;
         check::in_closed("run.timeout", r.timeout, 0.1, 86_400.0)?;
@@ -214,8 +242,12 @@ impl Scene {
             p.validate().map_err(|e| e.within("prescribed_flow"))?;
         }
         let has_fluid = self.fluid.is_some() || self.prescribed_flow.is_some();
-        let (needs, feeds_back) = match (dem, &self.external_particles) {
-            (Some(p), _) => dem_needs(p)?,
+        let mut dem = match &self.particles {
+            Some(p) => Some(p.validate().map_err(|e| e.within("particles"))?),
+            None => None,
+        };
+        let (needs, feeds_back) = match (&dem, &self.external_particles) {
+            (Some(cfg), _) => (cfg.model.fluid_fields(), cfg.model.coupling == Coupling::TwoWay),
             (None, Some(x)) => {
                 if self.executables.particle.is_none() {
                     return Err(ParamError::new(
@@ -263,19 +295,40 @@ impl Scene {
         }
         let names = fields.fields().map(|f| f.name().to_string()).collect();
         self.coupling = CouplingParams { fields: Some(names), two_way: Some(two_way) };
-        // The DEM's coupling mode as resolved: dry without a fluid, else two- or one-way.
+        // The DEM's coupling mode as resolved: dry without a fluid, else two- or one-way
+        // (written into the effective scene, so that a process reading it sees the same).
         let mode = match (has_fluid, two_way) {
-            (false, _) => "dry",
-            (true, true) => "two_way",
-            (true, false) => "one_way",
+            (false, _) => Coupling::Dry,
+            (true, true) => Coupling::TwoWay,
+            (true, false) => Coupling::OneWay,
         };
-        if let Some(t) = self.particles.as_mut() {
-            let model = t.entry("model").or_insert_with(|| toml::Value::Table(Default::default()));
-            if let Some(m) = model.as_table_mut() {
-                m.insert("coupling".into(), toml::Value::String(mode.into()));
-            }
+        if let (Some(p), Some(cfg)) = (self.particles.as_mut(), dem.as_mut()) {
+            p.model.coupling = mode;
+            cfg.model.coupling = mode;
         }
+        self.dem = dem;
         Ok(self)
+    }
+
+    /// The step at whose end the frozen bed is released (`particles.time.release` > 0): the
+    /// first step whose start time t = n Δt reaches it.
+    pub fn release_step(&self) -> Option<u64> {
+        let r = self.dem()?.release;
+        (r > 0.0).then(|| (r / self.run.dt * (1.0 - 1e-12)).ceil() as u64)
+    }
+
+    /// What `role` is given (its streams and peer), from the resolved coupling.
+    pub fn role_spec(&self, role: Role) -> RoleSpec {
+        let (fields, feedback) = (self.fluid_outputs(), Self::feedback_fields(self.two_way()));
+        let (inputs, outputs) = match role {
+            Role::Fluid => (feedback, fields),
+            Role::Particle => (fields, feedback),
+        };
+        RoleSpec { role, inputs, outputs, two_way: self.two_way(), peer: self.has_fluid() && self.has_particles() }
+    }
+
+    fn feedback_fields(two_way: bool) -> FieldMask {
+        if two_way { FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]) } else { FieldMask::EMPTY }
     }
 
     /// The fields the fluid publishes (resolved).
@@ -350,5 +403,41 @@ mod tests {
         assert!(err("[fluid]\norder = 1").contains("fluid.order"));
         assert!(err("[particles]\n[particles.collision]\ne_n = 1.5").contains("particles.collision.e_n"));
         assert!(err("[particles]\n[particles.collision]\nbogus = 1").contains("unknown field `bogus`"));
+        assert!(err("[domain]\nlx = -1.0\n[particles]\n").contains("invalid `domain.lx` = -1"));
+        assert!(err("[particles.time]\nscheme = 'leapfrog'").contains("unknown variant `leapfrog`"));
+        // one box for both solvers: two sections that disagree are named both
+        let e = err("[fluid]\nlx = 0.5\n[particles.bed]\nlx = 0.6\n");
+        assert!(e.contains("`particles.bed.lx` = 0.6") && e.contains("`fluid.lx` = 0.5"), "{e}");
+        let e = err("[domain]\nre_tau = 180.0\n[fluid]\nre_tau = 395.0\n");
+        assert!(e.contains("`fluid.re_tau` = 395") && e.contains("`domain.re_tau` = 180"), "{e}");
+        // a DEM box too small for its neighbour list names the domain key
+        assert!(err("[domain]\nlx = 0.01\n[particles]\n").contains("invalid `domain.lx` = 0.01"));
+    }
+
+    #[test]
+    fn an_old_scene_migrates_to_the_same_effective_scene() {
+        let old = "[fluid]\nlx = 0.5\nly = 0.25\nz0 = 0.0\nz1 = 1.1\nex = 4\ney = 2\nez = 5\norder = 5\n\
+                   [particles.bed]\nlx = 0.5\nly = 0.25\nlz = 1.1\ndepth = 0.1\n";
+        let new = "[domain]\nlx = 0.5\nly = 0.25\nlz = 1.1\n[fluid]\nex = 4\ney = 2\nez = 5\norder = 5\n\
+                   [particles.bed]\ndepth = 0.1\n";
+        let (a, b) = (Scene::parse(old, "old").unwrap(), Scene::parse(new, "new").unwrap());
+        assert_eq!(a.to_toml(), b.to_toml());
+        assert_eq!(a.notes.len(), 7, "{:?}", a.notes);
+        assert!(b.notes.is_empty());
+        // both solvers see the one domain
+        assert_eq!(a.fluid.as_ref().unwrap().domain, a.domain);
+        assert_eq!(a.dem().unwrap().bounds.z1, 1.1);
+    }
+
+    #[test]
+    fn role_specs_follow_the_resolved_coupling() {
+        let s = Scene::parse(DEFAULT_SCENE, "default").unwrap();
+        let (f, p) = (s.role_spec(Role::Fluid), s.role_spec(Role::Particle));
+        assert!(f.peer && p.peer && f.two_way && p.two_way);
+        assert_eq!((f.outputs, f.inputs), (p.inputs, p.outputs));
+        assert_eq!(p.inputs, s.dem().unwrap().model.fluid_fields());
+        let dry = Scene::parse(include_str!("../../scenes/dry-bed.toml"), "dry").unwrap();
+        let p = dry.role_spec(Role::Particle);
+        assert!(!p.peer && !p.two_way && p.inputs.is_empty() && p.outputs.is_empty());
     }
 }

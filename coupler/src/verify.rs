@@ -16,6 +16,11 @@ use std::path::Path;
 pub fn dem_scene(scheme: &str, preset: &str) -> String {
     format!(
         r#"
+[domain]
+lx = 0.25
+ly = 0.15
+lz = 0.5
+
 [run]
 steps = 10
 dt = 2e-4
@@ -24,16 +29,12 @@ scheme = "{scheme}"
 [prescribed_flow]
 profile = "log_law"
 nodes = [10, 6, 21]
-lengths = [0.25, 0.15, 0.5]
 z_wall = 0.06
 
 [particles.model]
 preset = "{preset}"
 coupling = "one_way"
 [particles.bed]
-lx = 0.25
-ly = 0.15
-lz = 0.5
 depth = 0.06
 "#
     )
@@ -42,7 +43,8 @@ depth = 0.06
 fn run_scene(text: &str, out: &Path) -> Result<handshake::Summary, String> {
     let scene = Scene::parse(text, "verify").map_err(|e| e.to_string())?;
     let me = std::env::current_exe().map_err(|e| e.to_string())?;
-    let launch = Launch { fluid: me.clone(), particle: me, checkpoint_dir: out.join("checkpoints"), restart: None };
+    let launch =
+        Launch { fluid: me.clone(), particle: me, checkpoint_dir: out.join("checkpoints"), restart: None, until: None };
     handshake::run(&scene, out, &launch, false).map_err(|e| e.to_string())
 }
 

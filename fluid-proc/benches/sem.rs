@@ -11,7 +11,7 @@
 
 use fluid_proc::FluidSolver;
 use fluid_proc::cases::{self, Flow2d};
-use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, Splitting, WallBc};
+use fluid_proc::params::{BaseProfile, Domain, FluidParams, Forcing, Initial, Splitting, WallBc};
 use fluid_proc::solver::Vec3;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -142,11 +142,13 @@ fn op_costs(s: &FluidSolver) -> [OpCost; 4] {
 
 fn channel(order: usize, el: [usize; 3], threads: usize, dealias: bool) -> FluidParams {
     FluidParams {
-        re_tau: 2800.0,
-        lx: 2.0 * PI,
-        ly: PI,
-        z0: 0.0,
-        z1: 2.0,
+        domain: Domain {
+            lx: 2.0 * PI,
+            ly: PI,
+            lz: 2.0,
+            re_tau: 2800.0,
+            forcing: Forcing::FlowRate { bulk_velocity: 1.0 },
+        },
         ex: el[0],
         ey: el[1],
         ez: el[2],
@@ -155,8 +157,7 @@ fn channel(order: usize, el: [usize; 3], threads: usize, dealias: bool) -> Fluid
         top: WallBc::NoSlip,
         bdf_order: 3,
         dealias,
-        forcing: Forcing::FlowRate { bulk_velocity: 1.0 },
-        initial: Initial::Perturbed { base: BaseProfile::Laminar, amplitude: 0.05, seed: 1 },
+        initial: Initial::Perturbed { base: BaseProfile::Laminar, amplitude: 0.05, seed: 1, floor: 0.0 },
         cfl_max: 1.0,
         threads,
         ..Default::default()
@@ -316,7 +317,7 @@ fn paper() {
     for threads in [2] {
         let p = FluidParams {
             threads,
-            initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.1, seed: 3 },
+            initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.1, seed: 3, floor: 0.0 },
             ..Default::default()
         };
         let cfg = p.validate().unwrap();

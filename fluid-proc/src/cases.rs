@@ -2,7 +2,7 @@
 //! numbers; `verify` and the tests compare them with the references.
 
 use crate::error::FluidError;
-use crate::params::{FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
+use crate::params::{Domain, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
 use crate::pcg::SolveReport;
 use crate::reference;
 use crate::solver::{Coupling, FluidSolver, Vec3};
@@ -43,11 +43,13 @@ pub fn laminar_channel(order: usize, top: WallBc, steps: usize) -> Result<f64, F
 pub fn laminar_channel_split(order: usize, top: WallBc, steps: usize, splitting: Splitting) -> Result<f64, FluidError> {
     let p = FluidParams {
         splitting,
-        re_tau: 1.0,
-        lx: 2.0,
-        ly: 1.0,
-        z0: 0.0,
-        z1: 1.0,
+        domain: Domain {
+            lx: 2.0,
+            ly: 1.0,
+            lz: 1.0,
+            re_tau: 1.0,
+            forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
+        },
         ex: 2,
         ey: 1,
         ez: 3,
@@ -56,7 +58,6 @@ pub fn laminar_channel_split(order: usize, top: WallBc, steps: usize, splitting:
         bottom: WallBc::NoSlip,
         top,
         bdf_order: 2,
-        forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
         initial: Initial::Rest,
         ..Default::default()
     };
@@ -111,11 +112,13 @@ pub fn flow2d_error(
 ) -> Result<f64, FluidError> {
     let p = FluidParams {
         splitting,
-        re_tau: 1.0 / flow.nu(),
-        lx: 2.0 * PI,
-        ly: 2.0 * PI,
-        z0: 0.0,
-        z1: 1.0,
+        domain: Domain {
+            lx: 2.0 * PI,
+            ly: 2.0 * PI,
+            lz: 1.0,
+            re_tau: 1.0 / flow.nu(),
+            forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        },
         ex: el,
         ey: el,
         ez: 1,
@@ -124,7 +127,6 @@ pub fn flow2d_error(
         top: WallBc::FreeSlip,
         bdf_order: bdf,
         dealias,
-        forcing: Forcing::PressureGradient { g: [0.0; 3] },
         initial: Initial::Rest,
         cfl_max: 0.8,
         ..Default::default()
@@ -150,11 +152,13 @@ pub fn flow2d_error(
 pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f64, t2: f64) -> Result<f64, FluidError> {
     let re = 7500.0;
     let p = FluidParams {
-        re_tau: re,
-        lx: 2.0 * PI,
-        ly: 1.0,
-        z0: 0.0,
-        z1: 2.0,
+        domain: Domain {
+            lx: 2.0 * PI,
+            ly: 1.0,
+            lz: 2.0,
+            re_tau: re,
+            forcing: Forcing::PressureGradient { g: [2.0 / re, 0.0, 0.0] },
+        },
         ex,
         ey: 1,
         ez,
@@ -163,7 +167,6 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
         top: WallBc::NoSlip,
         bdf_order: 3,
         dealias: true,
-        forcing: Forcing::PressureGradient { g: [2.0 / re, 0.0, 0.0] },
         initial: Initial::Rest,
         cfl_max: 0.8,
         ..Default::default()
@@ -244,11 +247,13 @@ pub fn divergence_case(
 ) -> Result<DivergenceReport, FluidError> {
     let a = 0.1;
     let p = FluidParams {
-        re_tau: 10.0,
-        lx: 2.0 * PI,
-        ly: 1.0,
-        z0: 0.0,
-        z1: 1.0,
+        domain: Domain {
+            lx: 2.0 * PI,
+            ly: 1.0,
+            lz: 1.0,
+            re_tau: 10.0,
+            forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        },
         ex: el,
         ey: 1,
         ez: 1,
@@ -258,7 +263,6 @@ pub fn divergence_case(
         bdf_order: 3,
         source_order: 3,
         dealias: false,
-        forcing: Forcing::PressureGradient { g: [0.0; 3] },
         initial: Initial::Rest,
         splitting,
         solver: solver_kind,

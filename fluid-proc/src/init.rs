@@ -8,8 +8,8 @@ use crate::params::{BaseProfile, FluidConfig, Forcing, WallBc};
 /// zero for two free-slip walls (no steady laminar state exists).
 pub fn laminar_shape(cfg: &FluidConfig, z: f64) -> f64 {
     let p = &cfg.params;
-    let (h, nu) = (p.z1 - p.z0, cfg.nu);
-    let (a, b) = (z - p.z0, p.z1 - z);
+    let (h, nu) = (p.domain.lz, cfg.nu);
+    let (a, b) = (z, p.domain.lz - z);
     match (p.bottom, p.top) {
         (WallBc::NoSlip, WallBc::NoSlip) => a * b / (2.0 * nu),
         (WallBc::NoSlip, WallBc::FreeSlip) => a * (2.0 * h - a) / (2.0 * nu),
@@ -21,7 +21,7 @@ pub fn laminar_shape(cfg: &FluidConfig, z: f64) -> f64 {
 /// Mean of the laminar shape over z (analytic: h²/(12ν) closed, h²/(3ν) open).
 fn laminar_shape_mean(cfg: &FluidConfig) -> f64 {
     let p = &cfg.params;
-    let h = p.z1 - p.z0;
+    let h = p.domain.lz;
     match (p.bottom, p.top) {
         (WallBc::NoSlip, WallBc::NoSlip) => h * h / (12.0 * cfg.nu),
         (WallBc::FreeSlip, WallBc::FreeSlip) => 0.0,
@@ -32,7 +32,7 @@ fn laminar_shape_mean(cfg: &FluidConfig) -> f64 {
 /// The laminar streamwise velocity at height z for the configured forcing.
 pub fn laminar_u(cfg: &FluidConfig, z: f64) -> f64 {
     let s = laminar_shape(cfg, z);
-    match cfg.params.forcing {
+    match cfg.params.domain.forcing {
         Forcing::PressureGradient { g } => g[0] * s,
         Forcing::FlowRate { bulk_velocity } => {
             let m = laminar_shape_mean(cfg);
@@ -42,15 +42,18 @@ pub fn laminar_u(cfg: &FluidConfig, z: f64) -> f64 {
 }
 
 /// Reichardt's mean profile in wall units (u_τ = 1, ν = 1/Re_τ), by distance to the
-/// nearest no-slip wall.
-pub fn reichardt_u(cfg: &FluidConfig, z: f64) -> f64 {
+/// nearest no-slip wall; the bottom one at `floor` (at rest below it).
+pub fn reichardt_u(cfg: &FluidConfig, z: f64, floor: f64) -> f64 {
     let p = &cfg.params;
     let mut d = f64::INFINITY;
     if p.bottom == WallBc::NoSlip {
-        d = d.min(z - p.z0);
+        if z <= floor && floor > 0.0 {
+            return 0.0;
+        }
+        d = d.min(z - floor);
     }
     if p.top == WallBc::NoSlip {
-        d = d.min(p.z1 - z);
+        d = d.min(p.domain.lz - z);
     }
     if !d.is_finite() {
         return 0.0;
@@ -80,24 +83,26 @@ pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
     match &p.initial {
         Initial::Rest | Initial::Checkpoint { .. } => [zero(), zero(), zero()],
         Initial::Laminar => [mesh.sample(|_, _, z| laminar_u(cfg, z)), zero(), zero()],
-        Initial::Perturbed { base, amplitude, seed } => {
+        Initial::Perturbed { base, amplitude, seed, floor } => {
             let base_u = |z: f64| match base {
                 BaseProfile::Laminar => laminar_u(cfg, z),
-                BaseProfile::Reichardt => reichardt_u(cfg, z),
+                BaseProfile::Reichardt => reichardt_u(cfg, z, *floor),
             };
             let u_ref = mesh.axes[2].nodes.iter().map(|&z| base_u(z).abs()).fold(0.0, f64::max).max(1.0);
-            let (h, z0) = (p.z1 - p.z0, p.z0);
-            // f(ζ) = ζ²(h−ζ)²/h⁴·16: value and slope vanish at both walls (no-slip).
+            let (h, z0) = (p.domain.lz - floor, *floor);
+            // f(ζ) = ζ²(h−ζ)²/h⁴·16 over [floor, lz], 0 below: value and slope vanish at both
+            // ends (no-slip).
             let f = |z: f64| {
-                let a = (z - z0) / h;
+                let a = ((z - z0) / h).max(0.0);
                 16.0 * a * a * (1.0 - a) * (1.0 - a)
             };
             let df = |z: f64| {
-                let a = (z - z0) / h;
+                let a = ((z - z0) / h).max(0.0);
                 16.0 * 2.0 * a * (1.0 - a) * (1.0 - 2.0 * a) / h
             };
             let mut rng = SplitMix(*seed);
-            let (two_pi_x, two_pi_y) = (2.0 * std::f64::consts::PI / p.lx, 2.0 * std::f64::consts::PI / p.ly);
+            let (two_pi_x, two_pi_y) =
+                (2.0 * std::f64::consts::PI / p.domain.lx, 2.0 * std::f64::consts::PI / p.domain.ly);
             // Modes: streamwise rolls (v, w) from ψ = f sin(βy + θ) and oblique x–z waves
             // (u, w) from φ = f cos(αx + θ₁) sin(βy + θ₂); each exactly divergence-free.
             let modes: Vec<(f64, f64, f64, f64, f64)> = (1..=3)

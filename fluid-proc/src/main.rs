@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use fluid_proc::FluidSolver;
 use fluid_proc::channel::{ChannelStats, mkm_at};
-use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, WallBc};
+use fluid_proc::params::{BaseProfile, Domain, FluidParams, Forcing, Initial, WallBc};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -79,26 +79,28 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
     use schemas::solver::CoupledSolver;
     let text = transport::shell::scene_text(args)?;
     let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
-    let coupling = scene.get("coupling");
-    let two_way = coupling.and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
+    let domain: schemas::Domain = match scene.get("domain") {
+        Some(d) => d.clone().try_into().context("[domain]")?,
+        None => schemas::Domain::default(),
+    };
     let mut outputs = schemas::FieldMask::EMPTY;
-    for v in coupling.and_then(|c| c.get("fields")).and_then(|v| v.as_array()).into_iter().flatten() {
+    for v in scene.get("coupling").and_then(|c| c.get("fields")).and_then(|v| v.as_array()).into_iter().flatten() {
         let name = v.as_str().unwrap_or_default();
         let f = schemas::Field::from_name(name).with_context(|| format!("coupling.fields: unknown field {name:?}"))?;
         outputs = outputs.with(f);
     }
     let mut solver: Box<dyn CoupledSolver> = if let Some(t) = scene.get("fluid") {
         let params: FluidParams = t.clone().try_into().context("[fluid]")?;
-        let cfg = params.validate()?;
-        Box::new(fluid_proc::role::FluidRole::new(cfg, outputs, two_way)?)
+        let cfg = FluidParams { domain, ..params }.validate()?;
+        Box::new(fluid_proc::role::FluidRole::new(cfg, outputs, args.two_way)?)
     } else if let Some(t) = scene.get("prescribed_flow") {
         let params: fluid_proc::prescribed::PrescribedParams = t.clone().try_into().context("[prescribed_flow]")?;
+        let params = fluid_proc::prescribed::PrescribedParams { domain, ..params };
         Box::new(fluid_proc::prescribed::PrescribedFlow::new(params, outputs).map_err(|e| e.within("prescribed_flow"))?)
     } else {
         anyhow::bail!("the scene has neither [fluid] nor [prescribed_flow]");
     };
-    let with_peer = scene.contains_key("particles") || scene.contains_key("external_particles");
-    match transport::shell::run(args, solver.as_mut(), &text, with_peer) {
+    match transport::shell::run(args, solver.as_mut(), &text) {
         // Already reported to the coupler through the status stream.
         Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
         r => Ok(r?),
@@ -172,11 +174,13 @@ fn channel(
     };
     let zb = z_bounds(kind, el[2], ratio);
     let p = FluidParams {
-        re_tau: 180.0,
-        lx: l[0],
-        ly: l[1],
-        z0: 0.0,
-        z1: *zb.last().expect("bounds"),
+        domain: Domain {
+            lx: l[0],
+            ly: l[1],
+            lz: *zb.last().expect("bounds"),
+            re_tau: 180.0,
+            forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
+        },
         ex: el[0],
         ey: el[1],
         ez: zb.len() - 1,
@@ -186,8 +190,7 @@ fn channel(
         top: if kind == ChannelKind::Closed { WallBc::NoSlip } else { WallBc::FreeSlip },
         bdf_order: 3,
         dealias: true,
-        forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
-        initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.3, seed: 2026 },
+        initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.3, seed: 2026, floor: 0.0 },
         cfl_max: 0.9,
         threads,
         ..Default::default()
@@ -266,7 +269,7 @@ fn write_outputs(
 ) -> Result<String> {
     let Run { kind, name, el, order, dt, t_end, t_avg, threads, out } = *r;
     let cfg = &s.cfg;
-    let l = [cfg.params.lx, cfg.params.ly];
+    let l = [cfg.params.domain.lx, cfg.params.domain.ly];
     std::fs::write(out.join(format!("channel_{name}_history.csv")), history)?;
     let pr = stats.profiles(s);
     let ut = pr.tau_w.sqrt();

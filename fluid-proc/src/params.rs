@@ -9,6 +9,7 @@ use crate::gll::{ORDER_MAX, ORDER_MIN};
 use crate::mesh::{BoxMesh, geometric_bounds};
 use schemas::ParamError;
 use schemas::error::check;
+pub use schemas::{Domain, Forcing};
 use serde::{Deserialize, Serialize};
 
 /// Wall condition at the bottom or top of z.
@@ -33,17 +34,6 @@ pub enum Splitting {
     /// divergence constraint D u = Q̃ (eq. 42) holds to `pcg_tol` ([`crate::pnpn2`]).
     #[serde(rename = "pn_pn2")]
     PnPn2,
-}
-
-/// How the flow is driven.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
-pub enum Forcing {
-    /// Constant mean pressure gradient G (the paper: G = (1, 0, 0)), a body force.
-    PressureGradient { g: [f64; 3] },
-    /// Constant flow rate: G_x adjusts every step so that the bulk velocity
-    /// (1/V) ∫ u dV equals `bulk_velocity`.
-    FlowRate { bulk_velocity: f64 },
 }
 
 /// Pressure and velocity solver.
@@ -80,6 +70,11 @@ pub enum Initial {
         base: BaseProfile,
         amplitude: f64,
         seed: u64,
+        /// Height of the flow's floor (default 0): at rest below it, the base profile and the
+        /// perturbations over [floor, lz] above it — the surface of a bed that fills the
+        /// bottom of the box (Reichardt's profile only).
+        #[serde(default)]
+        floor: f64,
     },
     /// The state saved by a checkpoint (file read by the process shell, which passes the
     /// bytes to `FluidRole::restore`).
@@ -92,16 +87,10 @@ pub enum Initial {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FluidParams {
-    /// Friction Reynolds number; viscosity ν = 1/Re_τ (default 180).
-    pub re_tau: f64,
-    /// Streamwise period (default 4π).
-    pub lx: f64,
-    /// Spanwise period (default 4π/3).
-    pub ly: f64,
-    /// Bottom of the box (default 0, the bed).
-    pub z0: f64,
-    /// Top of the box (default 1.31).
-    pub z1: f64,
+    /// The box, Re_τ (ν = 1/Re_τ) and the driving: the scene's `[domain]`, shared with the
+    /// particles (not a key of `[fluid]`).
+    #[serde(skip)]
+    pub domain: Domain,
     /// Elements in x, y, z (default 30, 30, 13).
     pub ex: usize,
     pub ey: usize,
@@ -129,8 +118,6 @@ pub struct FluidParams {
     pub splitting: Splitting,
     /// 3/2 over-integration of the convective term (default true).
     pub dealias: bool,
-    /// Driving (default constant G = (1, 0, 0)).
-    pub forcing: Forcing,
     /// Linear solver (default fdm).
     pub solver: SolverKind,
     /// PCG relative residual tolerance (default 1e-10) and iteration cap (default 2000): of
@@ -149,13 +136,8 @@ pub struct FluidParams {
 
 impl Default for FluidParams {
     fn default() -> Self {
-        use std::f64::consts::PI;
         Self {
-            re_tau: 180.0,
-            lx: 4.0 * PI,
-            ly: 4.0 * PI / 3.0,
-            z0: 0.0,
-            z1: 1.31,
+            domain: Domain::default(),
             ex: 30,
             ey: 30,
             ez: 13,
@@ -168,7 +150,6 @@ impl Default for FluidParams {
             source_order: 1,
             splitting: Splitting::PnPn,
             dealias: true,
-            forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
             solver: SolverKind::Fdm,
             pcg_tol: 1e-10,
             pcg_max_iter: 2000,
@@ -203,20 +184,12 @@ pub struct Derived {
 impl FluidParams {
     /// The one validation pass; errors name the key (`fluid.<key>`), the value and the range.
     pub fn validate(&self) -> Result<FluidConfig, ParamError> {
-        let r = self.validate_inner().map_err(|e| e.within("fluid"))?;
-        Ok(r)
+        self.domain.validate().map_err(|e| e.within("domain"))?;
+        self.validate_inner().map_err(|e| e.within("fluid"))
     }
 
     fn validate_inner(&self) -> Result<FluidConfig, ParamError> {
-        check::positive("re_tau", self.re_tau)?;
-        check::positive("lx", self.lx)?;
-        check::positive("ly", self.ly)?;
-        if !self.z0.is_finite() {
-            return Err(ParamError::new("z0", self.z0, "a finite value"));
-        }
-        if !(self.z1.is_finite() && self.z1 > self.z0) {
-            return Err(ParamError::new("z1", self.z1, format!("a finite value > z0 = {}", self.z0)));
-        }
+        let lz = self.domain.lz;
         for (k, v) in [("ex", self.ex), ("ey", self.ey), ("ez", self.ez)] {
             check::int_in(k, v as i64, 1, 100_000)?;
         }
@@ -243,12 +216,8 @@ impl FluidParams {
                         format!("exactly ez + 1 = {}", self.ez + 1),
                     ));
                 }
-                if b[0] != self.z0 || b[self.ez] != self.z1 {
-                    return Err(ParamError::new(
-                        "z_bounds",
-                        format!("{b:?}"),
-                        format!("from z0 = {} to z1 = {}", self.z0, self.z1),
-                    ));
+                if b[0] != 0.0 || b[self.ez] != lz {
+                    return Err(ParamError::new("z_bounds", format!("{b:?}"), format!("from 0 to domain.lz = {lz}")));
                 }
                 if let Some(i) = (1..b.len()).find(|&i| !(b[i] > b[i - 1] && b[i].is_finite())) {
                     return Err(ParamError::new(format!("z_bounds[{i}]"), b[i], "finite and strictly increasing"));
@@ -257,47 +226,37 @@ impl FluidParams {
             }
             None => {
                 check::in_closed("z_stretch", self.z_stretch, 0.05, 20.0)?;
-                geometric_bounds(self.z0, self.z1, self.ez, self.z_stretch)
+                geometric_bounds(0.0, lz, self.ez, self.z_stretch)
             }
         };
         let h_min = (1..z_bounds.len()).map(|i| z_bounds[i] - z_bounds[i - 1]).fold(f64::INFINITY, f64::min);
-        if h_min < 1e-6 * (self.z1 - self.z0) {
+        if h_min < 1e-6 * lz {
             return Err(ParamError::new(
                 "z_stretch",
                 self.z_stretch,
                 format!("z elements of at least 1e-6 of the height (smallest {h_min:e})"),
             ));
         }
-        match &self.forcing {
-            Forcing::PressureGradient { g } => {
-                for (c, v) in g.iter().enumerate() {
-                    if !v.is_finite() {
-                        return Err(ParamError::new(format!("forcing.g[{c}]"), v, "a finite value"));
-                    }
-                }
-            }
-            Forcing::FlowRate { bulk_velocity } => {
-                if !bulk_velocity.is_finite() {
-                    return Err(ParamError::new("forcing.bulk_velocity", bulk_velocity, "a finite value"));
-                }
-            }
-        }
-        if let Initial::Perturbed { amplitude, .. } = self.initial {
+        if let Initial::Perturbed { amplitude, floor, base, .. } = self.initial {
             check::in_closed("initial.amplitude", amplitude, 0.0, 10.0)?;
+            check::in_closed("initial.floor", floor, 0.0, 0.9 * lz)?;
+            if floor > 0.0 && base != BaseProfile::Reichardt {
+                return Err(ParamError::new("initial.floor", floor, "0 unless initial.base = \"reichardt\""));
+            }
         }
         // Memory is ~300 B per unique node: cap the grid well above the paper's 15.7 M.
         let nodes = (self.ex * self.order) as f64 * (self.ey * self.order) as f64 * (self.ez * self.order + 1) as f64;
         if nodes > 5e8 {
             return Err(ParamError::new("ex·ey·ez", format!("{} unique nodes", nodes), "at most 5e8 nodes (≈ 150 GB)"));
         }
-        Ok(FluidConfig { params: self.clone(), nu: 1.0 / self.re_tau, z_bounds })
+        Ok(FluidConfig { params: self.clone(), nu: 1.0 / self.domain.re_tau, z_bounds })
     }
 }
 
 impl FluidConfig {
     pub fn mesh(&self) -> BoxMesh {
         let p = &self.params;
-        BoxMesh::new(p.order, p.lx, p.ly, p.ex, p.ey, self.z_bounds.clone())
+        BoxMesh::new(p.order, p.domain.lx, p.domain.ly, p.ex, p.ey, self.z_bounds.clone())
     }
 
     pub fn derived(&self) -> Derived {
@@ -341,10 +300,13 @@ mod tests {
         let e = p.validate().unwrap_err();
         assert_eq!((e.key.as_str(), e.value.as_str()), ("fluid.order", "17"));
         assert_eq!(e.allowed, "an integer in 2..=16");
-        assert_eq!(FluidParams { lx: -1.0, ..Default::default() }.validate().unwrap_err().key, "fluid.lx");
+        let domain = |lx, re_tau| Domain { lx, re_tau, ..Domain::default() };
+        let bad_lx = FluidParams { domain: domain(-1.0, 180.0), ..Default::default() };
+        assert_eq!(bad_lx.validate().unwrap_err().key, "domain.lx");
         assert_eq!(FluidParams { ez: 0, ..Default::default() }.validate().unwrap_err().key, "fluid.ez");
         assert_eq!(FluidParams { cfl_max: 5.0, ..Default::default() }.validate().unwrap_err().key, "fluid.cfl_max");
-        assert_eq!(FluidParams { re_tau: f64::NAN, ..Default::default() }.validate().unwrap_err().key, "fluid.re_tau");
+        let bad_re = FluidParams { domain: domain(1.0, f64::NAN), ..Default::default() };
+        assert_eq!(bad_re.validate().unwrap_err().key, "domain.re_tau");
         assert_eq!(
             FluidParams { ez: 100, z_stretch: 20.0, ..Default::default() }.validate().unwrap_err().key,
             "fluid.z_stretch"
@@ -360,11 +322,12 @@ mod tests {
 
     #[test]
     fn unknown_keys_are_rejected_and_defaults_filled() {
-        let p: FluidParams =
-            serde_json::from_str(r#"{"order": 7, "forcing": {"kind": "flow_rate", "bulk_velocity": 1.0}}"#).unwrap();
+        let p: FluidParams = serde_json::from_str(r#"{"order": 7}"#).unwrap();
         assert_eq!(p.order, 7);
         assert_eq!(p.ex, 30);
         assert!(serde_json::from_str::<FluidParams>(r#"{"ordr": 7}"#).is_err());
+        // the box, Re_τ and the driving are the scene's [domain]
+        assert!(serde_json::from_str::<FluidParams>(r#"{"lx": 7}"#).is_err());
         assert!(serde_json::from_str::<FluidParams>(r#"{"bottom": "sticky"}"#).is_err());
         let p: FluidParams = serde_json::from_str(r#"{"splitting": "pn_pn2"}"#).unwrap();
         assert_eq!(p.splitting, Splitting::PnPn2);

@@ -8,7 +8,7 @@
 
 use schemas::error::check;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
-use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
+use schemas::{CouplingGrid, Domain, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
 use serde::{Deserialize, Serialize};
 
 /// Von Kármán constant of the log law (Reichardt's fit uses it too).
@@ -32,43 +32,39 @@ pub enum Profile {
 pub struct PrescribedParams {
     /// Velocity profile (default `rest`).
     pub profile: Profile,
-    /// Friction Reynolds number (default 180, the paper).
-    pub re_tau: f64,
-    /// Imposed mean pressure gradient G along x (default 1).
-    pub g: f64,
+    /// The box, Re_τ and G (along x): the scene's `[domain]` (not a key of this section).
+    #[serde(skip)]
+    pub domain: Domain,
     /// Height of the virtual wall below which the fluid is at rest (default 0).
     pub z_wall: f64,
     /// Coupling-grid nodes (nx, ny, nz) (default 32 × 16 × 33).
     pub nodes: [usize; 3],
-    /// Domain lengths lx, ly, lz; z runs from 0 to lz (default 1 × 1 × 1).
-    pub lengths: [f64; 3],
 }
 
 impl Default for PrescribedParams {
     fn default() -> Self {
-        Self {
-            profile: Profile::Rest,
-            re_tau: 180.0,
-            g: 1.0,
-            z_wall: 0.0,
-            nodes: [32, 16, 33],
-            lengths: [1.0, 1.0, 1.0],
-        }
+        Self { profile: Profile::Rest, domain: Domain::default(), z_wall: 0.0, nodes: [32, 16, 33] }
     }
 }
 
 impl PrescribedParams {
     /// The one validation pass.
     pub fn validate(&self) -> Result<(), ParamError> {
-        check::positive("re_tau", self.re_tau)?;
-        check::non_negative("g", self.g)?;
-        for (name, l) in ["lengths[0]", "lengths[1]", "lengths[2]"].iter().zip(self.lengths) {
-            check::positive(name, l)?;
+        self.domain.validate().map_err(|e| e.within("domain"))?;
+        match self.domain.forcing.constant_gradient() {
+            Some([gx, 0.0, 0.0]) if gx >= 0.0 => {}
+            _ => {
+                return Err(ParamError::new(
+                    "domain.forcing",
+                    format!("{:?}", self.domain.forcing),
+                    "a pressure gradient G = (g, 0, 0) with g >= 0 (a prescribed flow is driven by a constant G along x)",
+                ));
+            }
         }
         for (name, n) in ["nodes[0]", "nodes[1]", "nodes[2]"].iter().zip(self.nodes) {
             check::int_in(name, n as i64, 2, 4096)?;
         }
-        check::in_closed("z_wall", self.z_wall, 0.0, self.lengths[2] * (1.0 - 1e-9))?;
+        check::in_closed("z_wall", self.z_wall, 0.0, self.domain.lz * (1.0 - 1e-9))?;
         Ok(())
     }
 }
@@ -90,25 +86,26 @@ impl PrescribedFlow {
         if outputs.0 & !fluid_fields.0 != 0 {
             return Err(ParamError::new("outputs", format!("{outputs:?}"), format!("a subset of {fluid_fields:?}")));
         }
-        let [lx, ly, lz] = params.lengths;
-        let grid = CouplingGrid::uniform(params.nodes, lx, ly, 0.0, lz)?;
+        let d = &params.domain;
+        let grid = CouplingGrid::uniform(params.nodes, d.lx, d.ly, 0.0, d.lz)?;
         Ok(Self { params, grid, outputs })
     }
 
     /// U(z) and dU/dz.
     pub fn profile(&self, z: f64) -> (f64, f64) {
         let p = &self.params;
-        let h = self.params.lengths[2] - p.z_wall;
+        let (h, re_tau) = (p.domain.lz - p.z_wall, p.domain.re_tau);
+        let g = p.domain.forcing.constant_gradient().map_or(0.0, |g| g[0]);
         let zeta = z - p.z_wall;
         if zeta <= 0.0 {
             return (0.0, 0.0);
         }
         match p.profile {
             Profile::Rest => (0.0, 0.0),
-            Profile::Laminar => (p.re_tau * p.g * (zeta * h - 0.5 * zeta * zeta), p.re_tau * p.g * (h - zeta)),
+            Profile::Laminar => (re_tau * g * (zeta * h - 0.5 * zeta * zeta), re_tau * g * (h - zeta)),
             Profile::LogLaw => {
-                let u_tau = (p.g * h).sqrt();
-                let scale = p.re_tau * u_tau; // ζ⁺ = ζ · scale
+                let u_tau = (g * h).sqrt();
+                let scale = re_tau * u_tau; // ζ⁺ = ζ · scale
                 let zp = zeta * scale;
                 let e11 = (-zp / 11.0).exp();
                 let e3 = (-zp / 3.0).exp();
@@ -182,7 +179,7 @@ mod tests {
     use super::*;
 
     fn flow(profile: Profile) -> PrescribedFlow {
-        let p = PrescribedParams { profile, z_wall: 0.2, lengths: [1.0, 0.5, 1.2], ..Default::default() };
+        let p = PrescribedParams { profile, z_wall: 0.2, domain: Domain::of_box(1.0, 0.5, 1.2), ..Default::default() };
         PrescribedFlow::new(p, FieldMask::of(&[Field::Velocity, Field::Vorticity])).unwrap()
     }
 

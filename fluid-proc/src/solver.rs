@@ -161,7 +161,7 @@ impl FluidSolver {
         let ops = Ops::new(mesh);
         let diag_k = (cfg.params.solver == SolverKind::Pcg).then(|| ops.stiffness_diagonal());
         let dealias = cfg.params.dealias.then(|| Dealias::new(&ops.mesh));
-        let g_eff = match cfg.params.forcing {
+        let g_eff = match cfg.params.domain.forcing {
             Forcing::PressureGradient { g } => g,
             Forcing::FlowRate { .. } => [0.0; 3],
         };
@@ -469,7 +469,7 @@ impl FluidSolver {
 
         // constant flow rate: add δ u_G with δ fixing the bulk velocity
         let mut g_eff = self.state.g_eff;
-        if let Forcing::FlowRate { bulk_velocity } = self.cfg.params.forcing {
+        if let Forcing::FlowRate { bulk_velocity } = self.cfg.params.domain.forcing {
             let key = c[0];
             if self.flow_green.as_ref().map(|(k, _)| *k) != Some(key) {
                 let mut f1 = vec![1.0; n];

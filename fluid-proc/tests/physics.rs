@@ -137,18 +137,20 @@ fn divergence_follows_the_volume_fraction() {
 #[test]
 fn variable_step_bdf3_keeps_third_order() {
     use fluid_proc::FluidSolver;
-    use fluid_proc::params::{FluidParams, Forcing, Initial};
+    use fluid_proc::params::{Domain, FluidParams, Forcing, Initial};
     use std::f64::consts::PI;
     let hs = [0.04, 0.02, 0.01];
     let errs: Vec<f64> = hs
         .iter()
         .map(|&h| {
             let p = FluidParams {
-                re_tau: 20.0,
-                lx: 2.0 * PI,
-                ly: 2.0 * PI,
-                z0: 0.0,
-                z1: 1.0,
+                domain: Domain {
+                    lx: 2.0 * PI,
+                    ly: 2.0 * PI,
+                    lz: 1.0,
+                    re_tau: 20.0,
+                    forcing: Forcing::PressureGradient { g: [0.0; 3] },
+                },
                 ex: 2,
                 ey: 2,
                 ez: 1,
@@ -156,7 +158,6 @@ fn variable_step_bdf3_keeps_third_order() {
                 bottom: WallBc::FreeSlip,
                 top: WallBc::FreeSlip,
                 dealias: false,
-                forcing: Forcing::PressureGradient { g: [0.0; 3] },
                 initial: Initial::Rest,
                 cfl_max: 0.9,
                 ..Default::default()

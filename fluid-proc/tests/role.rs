@@ -1,7 +1,7 @@
 //! The coupling contract: FluidRole inputs/outputs, checkpoints, determinism, bad input,
 //! bed-level fields, constant flow rate, PCG vs FDM.
 
-use fluid_proc::params::{BaseProfile, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
+use fluid_proc::params::{BaseProfile, Domain, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
 use fluid_proc::role::FluidRole;
 use fluid_proc::{FluidError, FluidSolver};
 use schemas::solver::CoupledSolver;
@@ -9,11 +9,13 @@ use schemas::{Field, FieldMask, NodeFields};
 
 fn small(threads: usize) -> FluidParams {
     FluidParams {
-        re_tau: 100.0,
-        lx: 2.0,
-        ly: 1.0,
-        z0: 0.0,
-        z1: 1.0,
+        domain: Domain {
+            lx: 2.0,
+            ly: 1.0,
+            lz: 1.0,
+            re_tau: 100.0,
+            forcing: Forcing::PressureGradient { g: [1.0, 0.0, 0.0] },
+        },
         ex: 2,
         ey: 2,
         ez: 2,
@@ -21,7 +23,7 @@ fn small(threads: usize) -> FluidParams {
         z_stretch: 1.3,
         bottom: WallBc::NoSlip,
         top: WallBc::FreeSlip,
-        initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.1, seed: 7 },
+        initial: Initial::Perturbed { base: BaseProfile::Reichardt, amplitude: 0.1, seed: 7, floor: 0.0 },
         cfl_max: 1.0,
         threads,
         ..Default::default()
@@ -177,9 +179,8 @@ fn constant_flow_rate_holds_the_bulk_velocity() {
 /// The closed channel at U_b = 0.4 from rest (ν = 1, BDF2).
 fn flow_rate_channel() -> FluidParams {
     FluidParams {
-        re_tau: 1.0,
+        domain: Domain { re_tau: 1.0, forcing: Forcing::FlowRate { bulk_velocity: 0.4 }, ..small(1).domain },
         top: WallBc::NoSlip,
-        forcing: Forcing::FlowRate { bulk_velocity: 0.4 },
         initial: Initial::Rest,
         bdf_order: 2,
         ..small(1)
@@ -225,16 +226,19 @@ fn published_fields_of_taylor_green(splitting: Splitting) {
     use std::f64::consts::PI;
     let p = FluidParams {
         splitting,
-        re_tau: 20.0,
-        lx: 2.0 * PI,
-        ly: 2.0 * PI,
+        domain: Domain {
+            lx: 2.0 * PI,
+            ly: 2.0 * PI,
+            lz: 1.0,
+            re_tau: 20.0,
+            forcing: Forcing::PressureGradient { g: [0.0; 3] },
+        },
         ex: 2,
         ey: 2,
         ez: 1,
         order: 12,
         bottom: WallBc::FreeSlip,
         top: WallBc::FreeSlip,
-        forcing: Forcing::PressureGradient { g: [0.0; 3] },
         initial: Initial::Rest,
         dealias: false,
         ..small(1)

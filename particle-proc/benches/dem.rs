@@ -15,7 +15,7 @@
 
 use particle_proc::bedgen::{Rng, generate};
 use particle_proc::neighbor::NeighborList;
-use particle_proc::params::ParticleParams;
+use particle_proc::params::{Coupling, DepositionMethod, ParticleParams, Preset, Scheme};
 use particle_proc::particles::Particles;
 use particle_proc::role::ParticleRole;
 use particle_proc::solver::{Dem, FluidSource};
@@ -24,12 +24,12 @@ use schemas::solver::CoupledSolver;
 use schemas::{CouplingGrid, NodeFields};
 use std::time::Instant;
 
-fn lammps_box(n: usize, friction: bool, threads: usize, scheme: &str) -> Dem {
+fn lammps_box(n: usize, friction: bool, threads: usize, scheme: Scheme) -> Dem {
     let a = (4.0f64 / 1.3326).cbrt();
     let l = n as f64 * a;
     let mut p = ParticleParams::default();
-    p.model.preset = "dry".into();
-    p.model.coupling = "dry".into();
+    p.model.preset = Preset::Dry;
+    p.model.coupling = Coupling::Dry;
     p.model.body = Some(false);
     p.model.tangential = Some(friction);
     p.model.rotation = Some(friction);
@@ -44,8 +44,8 @@ fn lammps_box(n: usize, friction: bool, threads: usize, scheme: &str) -> Dem {
     p.collision.skin = 0.1;
     p.collision.max_overlap = 0.5;
     p.time.dt = Some(1e-4);
-    p.time.scheme = scheme.into();
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, l + 0.5, Some(0));
+    p.time.scheme = scheme;
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (l, l, l + 0.5, Some(0));
     p.threads = threads;
     let cfg = p.validate().expect("anchor parameters");
     let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
@@ -144,7 +144,7 @@ fn split_of(dem: &Dem, builds0: u64, wall: f64, cpu: f64, psteps: f64, depositio
     }
 }
 
-fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
+fn anchor(n: usize, friction: bool, threads: usize, scheme: Scheme) -> Split {
     let mut dem = lammps_box(n, friction, threads, scheme);
     for _ in 0..100 {
         dem.step(1e-4, &FluidSource::None).expect("warm-up");
@@ -168,11 +168,11 @@ fn anchor(n: usize, friction: bool, threads: usize, scheme: &str) -> Split {
 /// The neighbour-list build alone (the `neighbours` column, per build): the anchor box after its
 /// warm-up, built `reps` times on one thread; mean and fastest ns per particle.
 fn list_builds(n: usize, reps: usize) -> (f64, f64) {
-    let mut dem = lammps_box(n, false, 1, "verlet");
+    let mut dem = lammps_box(n, false, 1, Scheme::Verlet);
     for _ in 0..100 {
         dem.step(1e-4, &FluidSource::None).expect("warm-up");
     }
-    let (p, dom) = (dem.particles(), dem.cfg.domain);
+    let (p, dom) = (dem.particles(), dem.cfg.bounds);
     let mut nl = NeighborList::new(dem.cfg.skin * dem.cfg.d_p).with_pair_groups();
     let (mut total, mut best) = (0.0, f64::INFINITY);
     for _ in 0..reps {
@@ -191,11 +191,11 @@ fn bed_params(threads: usize, n: usize) -> ParticleParams {
     p
 }
 
-fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: &str) -> Split {
+fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: Scheme) -> Split {
     let mut p = bed_params(threads, bed.len());
-    p.model.preset = "dry".into();
-    p.model.coupling = "dry".into();
-    p.time.scheme = scheme.into();
+    p.model.preset = Preset::Dry;
+    p.model.coupling = Coupling::Dry;
+    p.time.scheme = scheme;
     let mut dem = Dem::new(p.validate().unwrap(), bed.clone()).unwrap();
     let dt = dem.cfg.dt;
     dem.step(dt, &FluidSource::None).unwrap();
@@ -211,10 +211,10 @@ fn bed_collisions(bed: &Particles, threads: usize, steps: usize, scheme: &str) -
 
 fn bed_full(bed: &Particles, threads: usize, couplings: usize, substeps: u32, two_step: bool) -> Split {
     let mut p = bed_params(threads, bed.len());
-    p.deposition.method = if two_step { "two_step" } else { "direct" }.into();
+    p.deposition.method = if two_step { DepositionMethod::TwoStep } else { DepositionMethod::Direct };
     p.time.substeps = substeps;
     let mut role = ParticleRole::new(p.validate().unwrap(), bed.clone()).unwrap();
-    let dom = role.config().domain;
+    let dom = role.config().bounds;
     let d = role.config().d_p;
     // a grid like the paper's: Δx ≈ 1.5 d, Δy ≈ 0.5 d, Δz ≈ 0.1 d near… uniform 0.2 d here
     let n = [(dom.lx / (1.5 * d)) as usize, (dom.ly / (0.5 * d)) as usize, (dom.z1 / (0.2 * d)) as usize + 1];
@@ -265,22 +265,25 @@ fn main() {
         Some(t) => vec![t],
         None => vec![1, 2],
     };
-    let schemes: Vec<&str> =
-        match ["impulse", "verlet"].into_iter().filter(|s| args.iter().any(|a| a == s)).collect::<Vec<_>>() {
-            v if v.is_empty() => vec!["impulse", "verlet"],
-            v => v,
-        };
+    let schemes: Vec<Scheme> = match [Scheme::Impulse, Scheme::Verlet]
+        .into_iter()
+        .filter(|s| args.iter().any(|a| a == s.name()))
+        .collect::<Vec<_>>()
+    {
+        v if v.is_empty() => vec![Scheme::Impulse, Scheme::Verlet],
+        v => v,
+    };
     if only("anchor") {
         for &threads in &thread_counts {
             let laws =
                 |law: &str| !args.iter().any(|a| a == "normal" || a == "friction") || args.iter().any(|a| a == law);
             for &sc in &schemes {
                 if laws("normal") {
-                    let name = format!("anchor fcc n={n} ({} particles), {sc}, normal only", 4 * n * n * n);
+                    let name = format!("anchor fcc n={n} ({} particles), {}, normal only", 4 * n * n * n, sc.name());
                     report(&name, threads, &anchor(n, false, threads, sc));
                 }
                 if laws("friction") {
-                    let name = format!("anchor fcc n={n}, {sc}, with friction + rotation");
+                    let name = format!("anchor fcc n={n}, {}, with friction + rotation", sc.name());
                     report(&name, threads, &anchor(n, true, threads, sc));
                 }
             }

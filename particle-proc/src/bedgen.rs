@@ -39,7 +39,7 @@ impl Rng {
 pub fn hex_layer(cfg: &Config, rng: &mut Rng) -> Particles {
     let d = cfg.d_p;
     let d_max = d * (1.0 + cfg.polydispersity);
-    let dom = cfg.domain;
+    let dom = cfg.bounds;
     let nx = ((dom.lx / d_max).floor() as usize).max(1);
     let mut ny = ((dom.ly / (d_max * 3f64.sqrt() / 2.0)).floor() as usize).max(2);
     ny -= ny % 2;
@@ -77,7 +77,7 @@ pub fn generate(cfg: &Config) -> Result<(Particles, SettleReport), DemError> {
     let n_rest = cfg.n_particles.saturating_sub(p.len());
     let d = cfg.d_p;
     let d_max = d * (1.0 + cfg.polydispersity);
-    let dom = cfg.domain;
+    let dom = cfg.bounds;
     let s = 1.2 * d_max;
     let (nx, ny) = ((dom.lx / s).floor() as usize, (dom.ly / s).floor() as usize);
     let per_layer = (nx * ny).max(1);
@@ -147,7 +147,7 @@ pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemErro
         ..cfg.model
     };
     let w_s = c.body_force(c.d_p, c.beta) * c.re_tau / (3.0 * std::f64::consts::PI * c.d_p);
-    let t_max = 50.0 * (c.domain.z1 - c.domain.z0) / w_s + 200.0 * c.derived().tau_p;
+    let t_max = 50.0 * (c.bounds.z1 - c.bounds.z0) / w_s + 200.0 * c.derived().tau_p;
     let mut dem = Dem::new(c, std::mem::take(p))?;
     let dt = dem.cfg.dt;
     let n_mobile = dem.particles().n_mobile().max(1) as f64;
@@ -196,8 +196,8 @@ pub fn phi_profile(p: &Particles, lx: f64, ly: f64, z0: f64, h: f64, n: usize) -
 pub fn interior_packing(p: &Particles, cfg: &Config) -> (f64, Vec<f64>) {
     let d = cfg.d_p;
     let h = 0.25 * d;
-    let n = ((cfg.domain.z1 - cfg.domain.z0) / h).ceil() as usize;
-    let prof = phi_profile(p, cfg.domain.lx, cfg.domain.ly, cfg.domain.z0, h, n);
+    let n = ((cfg.bounds.z1 - cfg.bounds.z0) / h).ceil() as usize;
+    let prof = phi_profile(p, cfg.bounds.lx, cfg.bounds.ly, cfg.bounds.z0, h, n);
     let top = prof.iter().rposition(|v| *v >= 0.3).unwrap_or(0);
     let (k0, k1) = ((3.0 * d / h) as usize, top.saturating_sub((2.0 * d / h) as usize));
     let mean = if k1 > k0 { prof[k0..k1].iter().sum::<f64>() / (k1 - k0) as f64 } else { f64::NAN };

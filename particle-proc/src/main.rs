@@ -43,17 +43,22 @@ enum Command {
     Serve(transport::shell::ServeArgs),
 }
 
-/// The DEM of an effective scene (its `[particles]` table, the coupling mode resolved by the
-/// coupler), served over the run's transport.
+/// The `[domain]` and `[particles]` of an effective scene (the coupling mode resolved by the
+/// coupler); the other sections are the coupler's.
+#[derive(serde::Deserialize)]
+struct DemScene {
+    domain: schemas::Domain,
+    particles: ParticleParams,
+}
+
+/// The DEM of an effective scene, served over the run's transport.
 fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
     let text = transport::shell::scene_text(args)?;
-    let scene: toml::Table = toml::from_str(&text).context("parsing the scene")?;
-    let section = scene.get("particles").cloned().context("the scene has no [particles] section")?;
-    let params: ParticleParams = section.try_into().context("[particles]")?;
+    let scene: DemScene = toml::from_str(&text).context("the effective scene's [domain] and [particles]")?;
+    let params = ParticleParams { domain: scene.domain, ..scene.particles };
     // The DEM runs on its own pool of `threads` (ParticleParams).
     let mut role = ParticleRole::from_params(&params)?;
-    let with_peer = scene.contains_key("fluid") || scene.contains_key("prescribed_flow");
-    match transport::shell::run(args, &mut role, &text, with_peer) {
+    match transport::shell::run(args, &mut role, &text) {
         // Already reported to the coupler through the status stream.
         Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
         r => Ok(r?),

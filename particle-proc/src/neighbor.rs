@@ -12,7 +12,7 @@
 //! any number of threads, without atomics or per-pair buffers. Fixed–fixed pairs are left out
 //! (fixed particles take no force).
 
-use crate::params::Domain;
+use crate::params::Bounds;
 use crate::particles::Particles;
 use crate::vec3::V3;
 use rayon::prelude::*;
@@ -166,7 +166,7 @@ impl NeighborList {
 
     /// Particle `i` at `x` has moved more than half the skin since the last build.
     #[inline(always)]
-    pub fn displaced(&self, i: usize, x: V3, dom: &Domain) -> bool {
+    pub fn displaced(&self, i: usize, x: V3, dom: &Bounds) -> bool {
         let d = min_image(self.x_ref[i], x, dom.lx, dom.ly);
         4.0 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > self.skin * self.skin
     }
@@ -195,7 +195,7 @@ impl NeighborList {
     /// Largest displacement since the last build exceeds half the skin (or never built). Fixed
     /// particles are tested too (they stay at their reference positions, except after a
     /// restore, whose list is tested this way before use).
-    pub fn needs_rebuild(&self, p: &Particles, dom: &Domain) -> bool {
+    pub fn needs_rebuild(&self, p: &Particles, dom: &Bounds) -> bool {
         if !self.built_for(p.len()) {
             return true;
         }
@@ -210,7 +210,7 @@ impl NeighborList {
     /// [`NeighborList::build`] at the reference positions `x_ref` of a checkpointed list, the
     /// particles being elsewhere by an unknown amount (so the displacement is tested every step
     /// until the next build).
-    pub fn build_at_reference(&mut self, x_ref: &[V3], p: &Particles, dom: &Domain) {
+    pub fn build_at_reference(&mut self, x_ref: &[V3], p: &Particles, dom: &Bounds) {
         self.build(x_ref, p, dom);
         self.moved = f64::INFINITY;
     }
@@ -221,7 +221,7 @@ impl NeighborList {
     /// diameters, fixed flags, skin and domain only. The positions' x and y must lie in
     /// `[0, l_x) × [0, l_y)`, as the solver keeps them (the cells of a position decide whether
     /// its separations need the minimum image).
-    pub fn build(&mut self, x: &[V3], p: &Particles, dom: &Domain) {
+    pub fn build(&mut self, x: &[V3], p: &Particles, dom: &Bounds) {
         let n = p.len();
         let d_max = p.d.iter().cloned().fold(0.0, f64::max);
         let cut = d_max + self.skin;
@@ -281,8 +281,8 @@ mod tests {
 
     /// A box `0.9 l × l × 3` of 40 l² polydisperse particles (d in [0.5, 1)) at random, every
     /// `fixed_every`-th fixed.
-    pub(super) fn random_box(l: f64, seed: u64, fixed_every: usize) -> (Domain, Particles) {
-        let dom = Domain { lx: l * 0.9, ly: l, z0: 0.0, z1: 3.0 };
+    pub(super) fn random_box(l: f64, seed: u64, fixed_every: usize) -> (Bounds, Particles) {
+        let dom = Bounds { lx: l * 0.9, ly: l, z0: 0.0, z1: 3.0 };
         let mut rng = Rng::new(seed);
         let mut p = Particles::default();
         for k in 0..(40.0 * l * l) as usize {
@@ -297,7 +297,7 @@ mod tests {
     /// differences (the position is one `wrap` gives for −2⁻⁵⁰).
     #[test]
     fn a_particle_just_below_a_periodic_face_keeps_its_partner_across_it() {
-        let dom = Domain { lx: 6.6, ly: 7.5, z0: 0.0, z1: 3.0 };
+        let dom = Bounds { lx: 6.6, ly: 7.5, z0: 0.0, z1: 3.0 };
         let below = 7.5 - 2f64.powi(-50);
         assert_eq!(below * (6.0 / 7.5), 6.0, "the case rounds up");
         for (a, b) in [([3.3, below, 1.5], [3.3, 0.1, 1.5]), ([3.3, 0.1, 1.5], [3.3, below, 1.5])] {

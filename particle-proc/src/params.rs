@@ -5,36 +5,32 @@
 //! Every error is a [`ParamError`] naming the key path (`collision.e_n`), the value and the
 //! allowed range; the caller prefixes the section with [`ParamError::within`].
 
-use schemas::ParamError;
 use schemas::error::check;
-use serde::Deserialize;
+use schemas::{Domain, ParamError};
+use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// Physical inputs (PHYSICS.md, "Parameters"). Defaults: case EL3 of Table 2.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsParams {
-    /// Shear Reynolds number Re_τ (default 180).
-    pub re_tau: f64,
     /// Particle diameter d_p in units of H_f (default 0.025).
     pub d_p: f64,
     /// Density ratio β = ρ_p/ρ_f (default 1.57, R = 0.57).
     pub beta: f64,
     /// Shields number Θ (default 0.0914, EL3).
     pub shields: f64,
-    /// Imposed mean pressure gradient G (eq. 8 note; default (1, 0, 0)).
-    pub g: [f64; 3],
 }
 
 impl Default for PhysicsParams {
     fn default() -> Self {
-        Self { re_tau: 180.0, d_p: 0.025, beta: 1.57, shields: 0.0914, g: [1.0, 0.0, 0.0] }
+        Self { d_p: 0.025, beta: 1.57, shields: 0.0914 }
     }
 }
 
 /// Collision parameters (eqs. 30–41). Defaults: the paper's k_c = 507, e_n = 0.3,
 /// μ_c = 0.4, ϑ_r = 0.06.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollisionParams {
     /// Spring stiffness k_c (eq. 31).
@@ -61,33 +57,43 @@ impl Default for CollisionParams {
 
 /// Which forces and torques are on. A preset (Table 4) fills every switch; any switch given
 /// explicitly overrides it.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelParams {
     /// "EL3", "EL3a" … "EL3f" (Table 4), or "dry" (collisions and body force only).
-    pub preset: String,
+    pub preset: Preset,
     /// Drag law: "d1" (eq. 9), "d2" (eq. 12), "schiller_naumann", "stokes", "none".
-    pub drag: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub drag: Option<DragChoice>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub undisturbed: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lift: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub added_mass: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub body: Option<bool>,
     /// Tangential collision force (eq. 35).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub tangential: Option<bool>,
     /// Solve eq. 7 (angular velocity); without it no torque is computed.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rotation: Option<bool>,
     /// Hydrodynamic torque T_h (eq. 36).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hydro_torque: Option<bool>,
     /// Rolling torque T_r (eq. 41).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rolling: Option<bool>,
-    /// "two_way" (default), "one_way" or "dry" (no fluid at all).
-    pub coupling: String,
+    /// "two_way" (default), "one_way" or "dry" (no fluid at all); resolved by the scene from
+    /// its sections.
+    pub coupling: Coupling,
 }
 
 impl Default for ModelParams {
     fn default() -> Self {
         Self {
-            preset: "EL3".into(),
+            preset: Preset::EL3,
             drag: None,
             undisturbed: None,
             lift: None,
@@ -97,13 +103,13 @@ impl Default for ModelParams {
             rotation: None,
             hydro_torque: None,
             rolling: None,
-            coupling: "two_way".into(),
+            coupling: Coupling::TwoWay,
         }
     }
 }
 
 /// Deposition kernel (eqs. 1–3). Widths are full widths at half maximum in units of d_p.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct DepositionParams {
     /// δ_x, δ_y, δ_z in d_p (paper: 9, 3, 1.2).
@@ -112,20 +118,21 @@ pub struct DepositionParams {
     pub epsilon: f64,
     /// "direct" (default: the Gaussian of each particle onto the nodes) or "two_step" (a
     /// compact kernel, then the separable Gaussian as three 1-D passes on the grid).
-    pub method: String,
+    pub method: DepositionMethod,
 }
 
 impl Default for DepositionParams {
     fn default() -> Self {
-        Self { widths: [9.0, 3.0, 1.2], epsilon: 1e-3, method: "direct".into() }
+        Self { widths: [9.0, 3.0, 1.2], epsilon: 1e-3, method: DepositionMethod::Direct }
     }
 }
 
 /// DEM time stepping.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimeParams {
     /// DEM step Δt_p; default: the largest step allowed by `min_steps_per_contact`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
     /// DEM sub-steps per coupling step; 0 = as many as the Δt limit needs (default).
     pub substeps: u32,
@@ -137,27 +144,38 @@ pub struct TimeParams {
     /// impact is stable up to 2.
     pub max_dashpot: f64,
     /// How a step integrates the contacts: "impulse" (default) or "verlet" ([`Scheme`]).
-    pub scheme: String,
+    pub scheme: Scheme,
+    /// Frozen-bed spin-up (paper §2): before this simulated time the bed is frozen — no
+    /// particle moves and no contact is computed — but the fluid still feels it: φ (eq. 42)
+    /// and the feedback of eq. 44 of every mobile particle held at rest. The particles are
+    /// released at this time, which is t = 0 of the paper's statistics (default 0: no
+    /// spin-up). The run checkpoints at the release step, so that a family of cases on the
+    /// same bed and flow can start from one spin-up.
+    pub release: f64,
 }
 
 impl Default for TimeParams {
     fn default() -> Self {
-        Self { dt: None, substeps: 0, min_steps_per_contact: 10.0, max_dashpot: 0.5, scheme: "impulse".into() }
+        Self {
+            dt: None,
+            substeps: 0,
+            min_steps_per_contact: 10.0,
+            max_dashpot: 0.5,
+            scheme: Scheme::Impulse,
+            release: 0.0,
+        }
     }
 }
 
 /// Domain and bed generation (paper section 2: hexagonal fixed layer + sedimentation).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct BedParams {
     pub seed: u64,
-    /// Periodic lengths and height of the box (default: the paper's 4π × 4π/3 × 1.31).
-    pub lx: f64,
-    pub ly: f64,
-    pub lz: f64,
     /// Bed depth used to derive the particle count (default 0.31, Table 2).
     pub depth: f64,
     /// Explicit particle count (overrides `depth`).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub n_particles: Option<usize>,
     /// Diameters uniform in d_p (1 ± polydispersity); default 0 (monodisperse).
     pub polydispersity: f64,
@@ -165,22 +183,17 @@ pub struct BedParams {
 
 impl Default for BedParams {
     fn default() -> Self {
-        Self {
-            seed: 1,
-            lx: 4.0 * PI,
-            ly: 4.0 * PI / 3.0,
-            lz: 1.31,
-            depth: 0.31,
-            n_particles: None,
-            polydispersity: 0.0,
-        }
+        Self { seed: 1, depth: 0.31, n_particles: None, polydispersity: 0.0 }
     }
 }
 
 /// The `[particles]` section.
-#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct ParticleParams {
+    /// The box, Re_τ and G: the scene's `[domain]` (not a key of `[particles]`).
+    #[serde(skip)]
+    pub domain: Domain,
     pub physics: PhysicsParams,
     pub collision: CollisionParams,
     pub model: ModelParams,
@@ -189,6 +202,53 @@ pub struct ParticleParams {
     pub bed: BedParams,
     /// Rayon pool size (default 1).
     pub threads: usize,
+}
+
+/// A model preset (`model.preset`): the Table 4 cases, or collisions and body force only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Preset {
+    EL3,
+    EL3a,
+    EL3b,
+    EL3c,
+    EL3d,
+    EL3e,
+    EL3f,
+    #[serde(rename = "dry")]
+    Dry,
+}
+
+/// `model.drag`: a drag law or none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DragChoice {
+    D1,
+    D2,
+    SchillerNaumann,
+    Stokes,
+    None,
+}
+
+impl DragChoice {
+    pub fn law(self) -> Option<DragLaw> {
+        match self {
+            DragChoice::D1 => Some(DragLaw::D1),
+            DragChoice::D2 => Some(DragLaw::D2),
+            DragChoice::SchillerNaumann => Some(DragLaw::SchillerNaumann),
+            DragChoice::Stokes => Some(DragLaw::Stokes),
+            DragChoice::None => None,
+        }
+    }
+}
+
+/// `deposition.method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepositionMethod {
+    /// The Gaussian of each particle onto the nodes (eqs. 1–3).
+    Direct,
+    /// A compact kernel, then the separable Gaussian as three 1-D passes on the grid.
+    TwoStep,
 }
 
 /// Drag closures (eqs. 9–15).
@@ -204,22 +264,9 @@ pub enum DragLaw {
     Stokes,
 }
 
-impl DragLaw {
-    pub const NAMES: &'static str = "one of d1, d2, schiller_naumann, stokes, none";
-    fn parse(s: &str) -> Result<Option<Self>, ParamError> {
-        Ok(Some(match s {
-            "d1" => DragLaw::D1,
-            "d2" => DragLaw::D2,
-            "schiller_naumann" => DragLaw::SchillerNaumann,
-            "stokes" => DragLaw::Stokes,
-            "none" => return Ok(None),
-            _ => return Err(ParamError::new("model.drag", format!("{s:?}"), Self::NAMES)),
-        }))
-    }
-}
-
 /// Coupling mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Coupling {
     TwoWay,
     OneWay,
@@ -242,10 +289,8 @@ pub struct Model {
 }
 
 impl Model {
-    pub const PRESETS: &'static str = "one of EL3, EL3a, EL3b, EL3c, EL3d, EL3e, EL3f, dry";
-
     /// The Table 4 cases (and "dry": collisions and body force only).
-    pub fn preset(name: &str) -> Result<Self, ParamError> {
+    pub fn preset(name: Preset) -> Self {
         let el3 = Model {
             undisturbed: true,
             drag: Some(DragLaw::D2),
@@ -259,15 +304,15 @@ impl Model {
             coupling: Coupling::TwoWay,
         };
         let no_rot = Model { rotation: false, hydro_torque: false, rolling: false, ..el3 };
-        Ok(match name {
-            "EL3" => el3,
-            "EL3a" => Model { drag: Some(DragLaw::D1), lift: false, ..el3 },
-            "EL3b" => no_rot,
-            "EL3c" => Model { tangential: false, ..no_rot },
-            "EL3d" => Model { tangential: false, lift: false, drag: Some(DragLaw::D1), ..no_rot },
-            "EL3e" => Model { lift: false, ..el3 },
-            "EL3f" => Model { tangential: false, lift: false, ..no_rot },
-            "dry" => Model {
+        match name {
+            Preset::EL3 => el3,
+            Preset::EL3a => Model { drag: Some(DragLaw::D1), lift: false, ..el3 },
+            Preset::EL3b => no_rot,
+            Preset::EL3c => Model { tangential: false, ..no_rot },
+            Preset::EL3d => Model { tangential: false, lift: false, drag: Some(DragLaw::D1), ..no_rot },
+            Preset::EL3e => Model { lift: false, ..el3 },
+            Preset::EL3f => Model { tangential: false, lift: false, ..no_rot },
+            Preset::Dry => Model {
                 undisturbed: false,
                 drag: None,
                 lift: false,
@@ -276,10 +321,7 @@ impl Model {
                 coupling: Coupling::Dry,
                 ..el3
             },
-            _ => {
-                return Err(ParamError::new("model.preset", format!("{name:?}"), Self::PRESETS));
-            }
-        })
+        }
     }
 
     /// Any hydrodynamic force or torque on (the fluid is needed).
@@ -321,7 +363,8 @@ impl Model {
 }
 
 /// How a DEM step integrates the contacts (`time.scheme`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Scheme {
     /// Contact impulses integrated along the step with matched contact constants: second
     /// order through contact onset and release, exact decay and phase per step (two pair
@@ -334,12 +377,24 @@ pub enum Scheme {
 }
 
 impl Scheme {
-    pub const NAMES: &'static str = "one of impulse, verlet";
+    /// The name a scene uses (`time.scheme`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheme::Impulse => "impulse",
+            Scheme::Verlet => "verlet",
+        }
+    }
 }
 
-/// The box: periodic in x, y; walls at `z0`, `z1`.
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The DEM's box: periodic in x, y; walls at `z0`, `z1` (from the scene's [`Domain`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Domain {
+pub struct Bounds {
     pub lx: f64,
     pub ly: f64,
     pub z0: f64,
@@ -371,9 +426,11 @@ pub struct Config {
     pub dt: f64,
     pub substeps: u32,
     pub min_steps_per_contact: f64,
+    /// End of the frozen-bed spin-up (`time.release`).
+    pub release: f64,
     pub max_dashpot: f64,
     pub scheme: Scheme,
-    pub domain: Domain,
+    pub bounds: Bounds,
     pub seed: u64,
     pub n_particles: usize,
     pub polydispersity: f64,
@@ -469,23 +526,15 @@ pub fn theta_cr(ga: f64) -> f64 {
     0.5 * (0.22 * a + 0.06 * (-17.77 * a).exp())
 }
 
-fn vec_finite(key: &str, v: [f64; 3]) -> Result<[f64; 3], ParamError> {
-    if v.iter().all(|c| c.is_finite()) {
-        Ok(v)
-    } else {
-        Err(ParamError::new(key, format!("{v:?}"), "finite components"))
-    }
-}
-
 impl ParticleParams {
     /// The one validation pass.
     pub fn validate(&self) -> Result<Config, ParamError> {
+        let domain = self.domain.validate().map_err(|e| e.within("domain"))?;
         let p = &self.physics;
-        let re_tau = check::positive("physics.re_tau", p.re_tau)?;
+        let re_tau = domain.re_tau;
         let d_p = check::positive("physics.d_p", p.d_p)?;
         let beta = check::positive("physics.beta", p.beta)?;
         let shields = check::positive("physics.shields", p.shields)?;
-        let g = vec_finite("physics.g", p.g)?;
         let c = &self.collision;
         let k_c = check::positive("collision.k_c", c.k_c)?;
         let e_n = check::in_left_open("collision.e_n", c.e_n, 0.0, 1.0)?;
@@ -499,9 +548,9 @@ impl ParticleParams {
         let skin = check::in_left_open("collision.skin", c.skin, 0.0, 2.0)?;
 
         let m = &self.model;
-        let mut model = Model::preset(&m.preset)?;
-        if let Some(d) = &m.drag {
-            model.drag = DragLaw::parse(d)?;
+        let mut model = Model::preset(m.preset);
+        if let Some(d) = m.drag {
+            model.drag = d.law();
         }
         let set = |slot: &mut bool, v: Option<bool>| {
             if let Some(v) = v {
@@ -516,14 +565,7 @@ impl ParticleParams {
         set(&mut model.rotation, m.rotation);
         set(&mut model.hydro_torque, m.hydro_torque);
         set(&mut model.rolling, m.rolling);
-        model.coupling = match m.coupling.as_str() {
-            "two_way" => Coupling::TwoWay,
-            "one_way" => Coupling::OneWay,
-            "dry" => Coupling::Dry,
-            s => {
-                return Err(ParamError::new("model.coupling", format!("{s:?}"), "one of two_way, one_way, dry"));
-            }
-        };
+        model.coupling = m.coupling;
         if !model.rotation {
             model.hydro_torque = false;
             model.rolling = false;
@@ -542,33 +584,39 @@ impl ParticleParams {
         }
         let epsilon = check::in_left_open("deposition.epsilon", dep.epsilon, 0.0, 0.5)?;
         let widths = dep.widths.map(|w| w * d_p);
-        let two_step = match dep.method.as_str() {
-            "direct" => false,
-            "two_step" => true,
-            s => return Err(ParamError::new("deposition.method", format!("{s:?}"), "one of direct, two_step")),
+        let two_step = dep.method == DepositionMethod::TwoStep;
+        // F_un (eq. 8) takes the constant G of the driving
+        let g = match domain.forcing.constant_gradient() {
+            Some(g) => g,
+            None if model.undisturbed => {
+                return Err(ParamError::new(
+                    "domain.forcing",
+                    format!("{:?}", domain.forcing),
+                    "a pressure gradient while particles.model.undisturbed is on (F_un of eq. 8 takes a constant G)",
+                ));
+            }
+            None => [0.0; 3],
         };
 
         let b = &self.bed;
-        let lx = check::positive("bed.lx", b.lx)?;
-        let ly = check::positive("bed.ly", b.ly)?;
-        let lz = check::positive("bed.lz", b.lz)?;
+        let (lx, ly, lz) = (domain.lx, domain.ly, domain.lz);
         let polydispersity = check::in_closed("bed.polydispersity", b.polydispersity, 0.0, 0.5)?;
         let d_max = d_p * (1.0 + polydispersity);
         let cutoff = d_max * (1.0 + skin);
-        for (key, l) in [("bed.lx", lx), ("bed.ly", ly)] {
+        for (key, l) in [("domain.lx", lx), ("domain.ly", ly)] {
             if l < 2.0 * cutoff {
                 return Err(ParamError::new(key, l, format!(">= 2 (d_max + skin) = {}", 2.0 * cutoff)));
             }
         }
         if lz < 2.0 * d_max {
-            return Err(ParamError::new("bed.lz", lz, format!(">= 2 d_max = {}", 2.0 * d_max)));
+            return Err(ParamError::new("domain.lz", lz, format!(">= 2 d_max = {}", 2.0 * d_max)));
         }
         let n_particles = match b.n_particles {
             Some(n) => n,
             None => {
                 let depth = check::non_negative("bed.depth", b.depth)?;
                 if depth > lz {
-                    return Err(ParamError::new("bed.depth", depth, format!("<= bed.lz = {lz}")));
+                    return Err(ParamError::new("bed.depth", depth, format!("<= domain.lz = {lz}")));
                 }
                 (0.6 * lx * ly * depth / volume(d_p)).round() as usize
             }
@@ -593,11 +641,7 @@ impl ParticleParams {
             }
             None => lim.dt(),
         };
-        let scheme = match t.scheme.as_str() {
-            "impulse" => Scheme::Impulse,
-            "verlet" => Scheme::Verlet,
-            s => return Err(ParamError::new("time.scheme", format!("{s:?}"), Scheme::NAMES)),
-        };
+        let scheme = t.scheme;
         if scheme == Scheme::Verlet && model.hydrodynamic() {
             return Err(ParamError::new(
                 "time.scheme",
@@ -627,10 +671,11 @@ impl ParticleParams {
             two_step,
             dt,
             substeps: t.substeps,
+            release: check::non_negative("time.release", t.release)?,
             min_steps_per_contact: min_steps,
             max_dashpot,
             scheme,
-            domain: Domain { lx, ly, z0: 0.0, z1: lz },
+            bounds: Bounds { lx, ly, z0: 0.0, z1: lz },
             seed: b.seed,
             n_particles,
             polydispersity,
@@ -710,24 +755,27 @@ mod tests {
         assert!(e.key == "time.dt" && e.allowed.contains("time.max_dashpot"), "{e}");
         p.time.max_dashpot = 0.0;
         assert_eq!(p.validate().unwrap_err().key, "time.max_dashpot");
+        // closed choices are enums: an unknown name fails at the parse, naming the choices
+        let e = toml::from_str::<ParticleParams>("[model]\npreset = \"EL9\"").unwrap_err().to_string();
+        assert!(e.contains("unknown variant `EL9`") && e.contains("EL3f"), "{e}");
+        let e = toml::from_str::<ParticleParams>("[model]\ndrag = \"magic\"").unwrap_err().to_string();
+        assert!(e.contains("unknown variant `magic`") && e.contains("schiller_naumann"), "{e}");
+        let e = toml::from_str::<ParticleParams>("[time]\nscheme = \"leapfrog\"").unwrap_err().to_string();
+        assert!(e.contains("unknown variant `leapfrog`") && e.contains("`impulse` or `verlet`"), "{e}");
+        // the Verlet scheme only without hydrodynamic terms
         let mut p = ParticleParams::default();
-        p.model.preset = "EL9".into();
-        let e = p.validate().unwrap_err();
-        assert_eq!((e.key.as_str(), e.value.as_str()), ("model.preset", "\"EL9\""));
-        let mut p = ParticleParams::default();
-        p.model.drag = Some("magic".into());
-        assert_eq!(p.validate().unwrap_err().key, "model.drag");
-        // the Verlet scheme: a known name, and only without hydrodynamic terms
-        let mut p = ParticleParams::default();
-        p.time.scheme = "leapfrog".into();
-        let e = p.validate().unwrap_err();
-        assert!(e.key == "time.scheme" && e.allowed.contains("impulse, verlet"), "{e}");
-        p.time.scheme = "verlet".into();
+        p.time.scheme = Scheme::Verlet;
         let e = p.validate().unwrap_err();
         assert!(e.key == "time.scheme" && e.allowed.contains("hydrodynamic"), "{e}");
-        p.model.preset = "dry".into();
-        p.model.coupling = "dry".into();
+        p.model.preset = Preset::Dry;
+        p.model.coupling = Coupling::Dry;
         assert_eq!(p.validate().expect("dry verlet").scheme, Scheme::Verlet);
+        // the box is the scene's [domain]: its keys keep their path inside a section
+        let mut p = ParticleParams::default();
+        p.domain.lx = 0.01;
+        let e = p.validate().unwrap_err().within("particles");
+        assert_eq!(e.key, "domain.lx", "{e}");
+        assert!(toml::from_str::<ParticleParams>("[bed]\nlx = 1.0").is_err());
     }
 
     #[test]
@@ -741,13 +789,14 @@ mod tests {
 
     #[test]
     fn presets_follow_table_4() {
-        let m = |s| Model::preset(s).unwrap();
-        assert_eq!(m("EL3a").drag, Some(DragLaw::D1));
-        assert!(!m("EL3a").lift && m("EL3a").rotation);
-        assert!(!m("EL3c").tangential && !m("EL3c").rotation && m("EL3c").lift);
-        assert!(!m("EL3d").lift && m("EL3d").drag == Some(DragLaw::D1) && !m("EL3d").tangential);
-        assert!(!m("EL3e").lift && m("EL3e").rotation && m("EL3e").tangential);
-        assert!(!m("EL3f").lift && !m("EL3f").tangential && !m("EL3f").rotation);
-        assert!(!m("dry").hydrodynamic());
+        use Preset::*;
+        let m = Model::preset;
+        assert_eq!(m(EL3a).drag, Some(DragLaw::D1));
+        assert!(!m(EL3a).lift && m(EL3a).rotation);
+        assert!(!m(EL3c).tangential && !m(EL3c).rotation && m(EL3c).lift);
+        assert!(!m(EL3d).lift && m(EL3d).drag == Some(DragLaw::D1) && !m(EL3d).tangential);
+        assert!(!m(EL3e).lift && m(EL3e).rotation && m(EL3e).tangential);
+        assert!(!m(EL3f).lift && !m(EL3f).tangential && !m(EL3f).rotation);
+        assert!(!m(Dry).hydrodynamic());
     }
 }

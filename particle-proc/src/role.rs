@@ -70,7 +70,11 @@ impl ParticleRole {
     /// Validates `params`, generates the bed (seeded) and builds the role; the domain comes
     /// from the parameters (grid-free for a dry scene).
     pub fn from_params(params: &ParticleParams) -> Result<Self, DemError> {
-        let cfg = params.validate()?;
+        Self::from_config(params.validate()?)
+    }
+
+    /// Generates the bed (seeded) of validated parameters and builds the role.
+    pub fn from_config(cfg: Config) -> Result<Self, DemError> {
         let (particles, _) = crate::bedgen::generate(&cfg)?;
         Self::new(cfg, particles)
     }
@@ -184,7 +188,7 @@ impl CoupledSolver for ParticleRole {
     }
 
     fn set_grid(&mut self, grid: CouplingGrid) -> Result<(), SolverError> {
-        let dom = self.dem.cfg.domain;
+        let dom = self.dem.cfg.bounds;
         let (lz0, lz1) = (grid.z[0], grid.z[grid.nz() - 1]);
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
         if !(close(grid.lx, dom.lx) && close(grid.ly, dom.ly) && close(lz0, dom.z0) && close(lz1, dom.z1)) {
@@ -206,7 +210,7 @@ impl CoupledSolver for ParticleRole {
         Ok(())
     }
 
-    fn advance(&mut self, step: u64, _t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
+    fn advance(&mut self, step: u64, t: f64, dt: f64, input: FieldsRef<'_>) -> Result<Diagnostics, SolverError> {
         let need = self.inputs();
         let with_step = |mut e: SolverError| {
             e.step = step;
@@ -236,8 +240,10 @@ impl CoupledSolver for ParticleRole {
                 return Err(SolverError::new(step, f.name(), node as u64, v, "non-finite fluid field"));
             }
         }
-        let (nsub, h) = self.substeps(dt).map_err(with_step)?;
         let m = self.dem.cfg.model;
+        let frozen = t < self.dem.cfg.release * (1.0 - 1e-12);
+        // the frozen bed does not step: no DEM limit applies to dt
+        let (nsub, h) = if frozen { (0, dt) } else { self.substeps(dt).map_err(with_step)? };
         if !need.is_empty() && (m.needs_bed() || m.needs_phi()) {
             self.update_phi();
             self.bed = Some(BedSurface::from_phi(self.grid.as_ref().unwrap(), &self.phi, BedSurface::LEVEL));
@@ -252,6 +258,15 @@ impl CoupledSolver for ParticleRole {
                 bed: self.bed.as_ref(),
             })
         };
+        if frozen {
+            // the fluid feels the bed (φ, eq. 44's drag, lift and added mass at rest); the
+            // particles stay where they are, the DEM's clock follows the run's
+            self.feedback = self.dem.frozen_feedback(&fluid);
+            self.dem.time = t + dt;
+            let mut d = [0.0; 8];
+            d[7] = self.dem.time;
+            return Ok(Diagnostics(d));
+        }
         self.dem.refresh_hydro(&fluid);
         let mut contacts = 0.0f64;
         let mut max_ov = 0.0f64;

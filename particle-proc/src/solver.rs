@@ -13,7 +13,7 @@
 //! second order through contact onset and release, and the contact constants are matched to
 //! Δt so that a contact's decay and phase per step are exact ([`crate::contact::Spring`]).
 //! The order is measured in `verify` (restitution vs steps per contact, Stokes settling
-//! transient vs Δt). This is the default `time.scheme = "impulse"`; `"verlet"` (dry models
+//! transient vs Δt). This is the default `time.scheme = Scheme::Impulse`; `Scheme::Verlet` (dry models
 //! only) replaces steps 2–4 by one pass of point-sampled contact forces at the half-step
 //! velocities and two half kicks (the `verlet` module): first order at contact onset and
 //! release, one pair pass instead of two.
@@ -28,7 +28,7 @@ use crate::coupling::{BedSurface, interpolate, interpolate_vec, locate};
 use crate::error::{DemError, StepError};
 use crate::hydro::{C_M, Hydro, HydroForce, Sample};
 use crate::neighbor::{NeighborList, min_image};
-use crate::params::{Config, Domain, Scheme, volume};
+use crate::params::{Bounds, Config, Scheme, volume};
 use crate::particles::Particles;
 use crate::vec3::*;
 use rayon::prelude::*;
@@ -556,7 +556,7 @@ fn drift_particle<const VERLET: bool>(
     (x, v, w): (&mut V3, &mut V3, &mut V3),
     m: &Motion,
     dt: f64,
-    dom: &Domain,
+    dom: &Bounds,
     rotation: bool,
 ) -> (f64, bool) {
     let dx = drift_step(*v, m.acc, dt);
@@ -616,7 +616,7 @@ struct DriftContext<'a> {
     motion: &'a Motions,
     fixed: &'a [bool],
     nl: &'a NeighborList,
-    dom: Domain,
+    dom: Bounds,
     dt: f64,
     rotation: bool,
     check: bool,
@@ -709,7 +709,7 @@ impl Dem {
     /// arrays must have one length.
     pub fn new(cfg: Config, mut particles: Particles) -> Result<Self, DemError> {
         let n = particles.len();
-        let dom = cfg.domain;
+        let dom = cfg.bounds;
         let p = &particles;
         let lens = [p.v.len(), p.omega.len(), p.d.len(), p.beta.len(), p.fixed.len()];
         if lens.iter().any(|&l| l != n) {
@@ -860,7 +860,7 @@ impl Dem {
         match fluid {
             FluidSource::None => Sample::default(),
             FluidSource::Quiescent => {
-                Sample { delta: x[2] - 0.5 * self.p.d[i] - self.cfg.domain.z0, ..Default::default() }
+                Sample { delta: x[2] - 0.5 * self.p.d[i] - self.cfg.bounds.z0, ..Default::default() }
             }
             FluidSource::Grid(gf) => {
                 let g = gf.grid;
@@ -929,7 +929,7 @@ impl Dem {
     /// [`Dem::impulse_rows`] with `TAN` = the law has tangential or rolling terms.
     #[inline(always)]
     fn impulse_rows_of<const TAN: bool>(&self, s: usize, dt: f64, v_bound: f64, out: &ImpulseOut) {
-        let (p, nl, dom) = (&self.p, &self.nl, &self.cfg.domain);
+        let (p, nl, dom) = (&self.p, &self.nl, &self.cfg.bounds);
         let (x, d, x_old) = (&p.x[..], &p.d[..], &self.x_old[..]);
         // SAFETY: this slab's candidate list
         let cands = unsafe { out.cands.at(s) };
@@ -989,7 +989,7 @@ impl Dem {
     /// step) touching during the step.
     #[inline(never)]
     fn pair_impulse<const TAN: bool>(&self, i: usize, j: usize, e: usize, r1: V3, dt: f64, out: &ImpulseOut) {
-        let (d, dom) = (&self.p.d, &self.cfg.domain);
+        let (d, dom) = (&self.p.d, &self.cfg.bounds);
         let (ri, rj) = (0.5 * d[i], 0.5 * d[j]);
         let pair = Pair {
             r0: min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly),
@@ -1009,7 +1009,7 @@ impl Dem {
     /// The walls' impulses on the mobile particle `i` near one.
     #[inline(never)]
     fn wall_impulses<const TAN: bool>(&self, i: usize, dt: f64, out: &ImpulseOut) {
-        let dom = &self.cfg.domain;
+        let dom = &self.cfg.bounds;
         let ri = 0.5 * self.p.d[i];
         let (z_old, z_new) = (self.x_old[i][2], self.p.x[i][2]);
         let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
@@ -1070,7 +1070,7 @@ impl Dem {
     /// The walls' part of [`Dem::force_rows`] for the mobile particle `i`.
     #[inline(always)]
     fn force_walls(&self, i: usize, dt: f64, v_max: f64, out: &CloseOut) {
-        let (p, dom) = (&self.p, &self.cfg.domain);
+        let (p, dom) = (&self.p, &self.cfg.bounds);
         // SAFETY: i is a particle of this slab (positions are not written in this pass)
         let (ri, zi) = (0.5 * p.d[i], unsafe { out.x.get(i)[2] });
         // SAFETY: particle of this slab
@@ -1089,7 +1089,7 @@ impl Dem {
     /// Entry `e` (row particle `i`) of [`Dem::force_rows`].
     #[inline(always)]
     fn force_pair(&self, i: usize, e: usize, dt: f64, reach_add: f64, out: &CloseOut) {
-        let (p, dom) = (&self.p, &self.cfg.domain);
+        let (p, dom) = (&self.p, &self.cfg.bounds);
         let j = self.nl.list()[e] as usize;
         let reach = 0.5 * p.d[i] + 0.5 * p.d[j]; // as the gap was written
         let g = self.gaps[e];
@@ -1121,7 +1121,7 @@ impl Dem {
     /// Makes [`Dem::gaps`] hold the gaps at the start-of-step positions `x_old` (after a
     /// rebuild of the list, a prime or a restore).
     fn refresh_gaps(&mut self) {
-        let (nl, x, d, dom) = (&self.nl, &self.x_old, &self.p.d, &self.cfg.domain);
+        let (nl, x, d, dom) = (&self.nl, &self.x_old, &self.p.d, &self.cfg.bounds);
         self.gaps = self.pool.install(|| {
             nl.entry_pairs()
                 .map(|(i, j)| {
@@ -1452,7 +1452,7 @@ impl Dem {
     /// [`Dem::drift_slab`] with rotation (`ROT`) or not.
     #[inline(never)]
     fn drift_slab_of<const ROT: bool>(&self, sl: usize, dt: f64, out: &CloseOut) {
-        let dom = self.cfg.domain;
+        let dom = self.cfg.bounds;
         // handles and slices in locals: the stores below cannot change them
         let (x, v, w, acc, alpha) = (out.x, out.v, out.w, out.acc_lin, out.acc_ang);
         let (order, fixed) = (&self.nl.order()[self.nl.rows(sl)], &self.p.fixed[..]);
@@ -1531,7 +1531,7 @@ impl Dem {
     }
 
     fn rebuild_if_needed(&mut self) {
-        let dom = self.cfg.domain;
+        let dom = self.cfg.bounds;
         let (nl, p) = (&mut self.nl, &self.p);
         self.pool.install(|| {
             if nl.needs_rebuild(p, &dom) {
@@ -1629,7 +1629,7 @@ impl Dem {
             self.prime(fluid);
         }
         let t_start = std::time::Instant::now();
-        let dom = self.cfg.domain;
+        let dom = self.cfg.bounds;
         let rotation = self.cfg.model.rotation;
         // 1. drift and predictors; the lowest-numbered particle outside the domain or not finite, and
         // whether one moved far enough for a new neighbour list
@@ -1781,7 +1781,7 @@ impl Dem {
         self.last_move = move2.sqrt();
         self.nl.add_motion(if left.is_some() { f64::INFINITY } else { self.last_move });
         let Some(i) = left else { return Ok(()) };
-        let (x, dom) = (self.p.x[i], self.cfg.domain);
+        let (x, dom) = (self.p.x[i], self.cfg.bounds);
         let (quantity, value) = if x.iter().all(|c| c.is_finite()) { ("z", x[2]) } else { ("x", x[0] + x[1] + x[2]) };
         Err(StepError {
             index: i,
@@ -1793,6 +1793,20 @@ impl Dem {
 
     /// The feedback impulse per particle since the last call, divided by `dt`: the mean
     /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
+    /// The feedback of a frozen bed (`time.release`, paper §2): F_d + F_l + C_m V_p Du/Dt
+    /// (eq. 44 less the −C_m V_p dv/dt part, which is 0) of each particle held at rest where
+    /// it is; nothing of the fixed layer ([`Self::hydro_at`]). Nothing moves.
+    pub fn frozen_feedback(&self, fluid: &FluidSource<'_>) -> Vec<V3> {
+        let n = self.p.len();
+        self.pool.install(|| {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| self.hydro_at(fluid, i, self.p.x[i], [0.0; 3], [0.0; 3]).feedback)
+                .collect()
+        })
+    }
+
     pub fn take_feedback(&mut self, dt: f64) -> Vec<V3> {
         self.hstate.iter_mut().map(|d| scale(std::mem::take(&mut d.fb_impulse), 1.0 / dt)).collect()
     }
@@ -1811,7 +1825,7 @@ impl Dem {
     /// Elastic energy stored in the contacts at the current positions (½ k δ² per contact).
     pub fn contact_energy(&mut self) -> f64 {
         self.rebuild_if_needed();
-        let (p, dom, nl) = (&self.p, &self.cfg.domain, &self.nl);
+        let (p, dom, nl) = (&self.p, &self.cfg.bounds, &self.nl);
         let spring = |delta: f64| if delta > 0.0 { 0.5 * self.cfg.k_c * delta * delta } else { 0.0 };
         let mut e = 0.0;
         for k in 0..nl.order().len() {
@@ -1896,7 +1910,7 @@ impl Dem {
         let x_ref: Option<Vec<V3>> =
             (listed == Some(1)).then(|| (0..n).map(|k| [f((k == 0) as usize), f(0), f(0)]).collect());
         self.p = p;
-        let dom = self.cfg.domain;
+        let dom = self.cfg.bounds;
         for x in &mut self.p.x {
             (x[0], x[1]) = (wrap(x[0], dom.lx), wrap(x[1], dom.ly));
         }
@@ -1907,7 +1921,7 @@ impl Dem {
         // are summed in the same order; derived per-entry data follows from it
         self.nl = list_for(&self.cfg, self.cfg.skin * self.cfg.d_p);
         if let Some(x_ref) = x_ref {
-            let (nl, p, dom) = (&mut self.nl, &self.p, self.cfg.domain);
+            let (nl, p, dom) = (&mut self.nl, &self.p, self.cfg.bounds);
             self.pool.install(|| nl.build_at_reference(&x_ref, p, &dom));
         }
         self.gaps = Vec::new();
@@ -1926,7 +1940,7 @@ mod tests {
     #[test]
     fn recorded_candidates_and_the_full_scan_agree_bit_for_bit() {
         let run = |factor: f64| {
-            let mut dem = dense_box(1, "impulse");
+            let mut dem = dense_box(1, Scheme::Impulse);
             dem.candidate_speed_factor = factor;
             let dt = dem.cfg.dt;
             for _ in 0..300 {
@@ -1958,7 +1972,7 @@ mod tests {
     /// results merge by the lowest index, not by the order of visit).
     #[test]
     fn a_failing_step_names_the_lowest_numbered_particle() {
-        for scheme in ["impulse", "verlet"] {
+        for scheme in [Scheme::Impulse, Scheme::Verlet] {
             for inside in [true, false] {
                 for bad in [[0.0, 0.0, 1e6], [f64::NAN, 0.0, 0.0]] {
                     let mut dem = dense_box_of(2, scheme, [6, 7], 300);
@@ -1985,7 +1999,7 @@ mod tests {
     fn drift_inside_the_verlet_pass_changes_nothing() {
         for (size, n, slabs) in [([3, 3], 63, 2), ([6, 7], 300, 4)] {
             let run = |inside: bool| {
-                let mut dem = dense_box_of(2, "verlet", size, n);
+                let mut dem = dense_box_of(2, Scheme::Verlet, size, n);
                 dem.drift_in_pass = inside;
                 let (rebuilt, in_pass) = steps_noting_rebuilds(&mut dem, 400);
                 (state_bits(&dem), rebuilt, in_pass, dem.nl.slabs())
@@ -2003,13 +2017,13 @@ mod tests {
     /// step until its first rebuild, the running one only when its motion bound admits one).
     #[test]
     fn verlet_checkpoint_restart_continues_bit_for_bit() {
-        let mut a = dense_box(2, "verlet");
+        let mut a = dense_box(2, Scheme::Verlet);
         let dt = a.cfg.dt;
         for _ in 0..100 {
             a.step(dt, &FluidSource::None).expect("box step");
         }
         let saved = a.state_bytes();
-        let mut b = dense_box(1, "verlet");
+        let mut b = dense_box(1, Scheme::Verlet);
         assert!(b.restore_bytes(&saved).expect("restore").is_empty());
         let ((rebuilt_a, _), (rebuilt_b, _)) = (steps_noting_rebuilds(&mut a, 200), steps_noting_rebuilds(&mut b, 200));
         assert!(rebuilt_a.len() >= 2 && rebuilt_a == rebuilt_b, "rebuilds {rebuilt_a:?} vs {rebuilt_b:?}");
@@ -2020,7 +2034,7 @@ mod tests {
     /// each mobile particle, relative to the smaller diameter, counted over all pairs at the
     /// current positions.
     fn direct_count(dem: &Dem) -> (u64, Vec<f64>) {
-        let (p, dom) = (&dem.p, &dem.cfg.domain);
+        let (p, dom) = (&dem.p, &dem.cfg.bounds);
         let (mut contacts, mut ov) = (0, vec![0.0f64; p.len()]);
         for i in 0..p.len() {
             let ri = 0.5 * p.d[i];
@@ -2049,7 +2063,7 @@ mod tests {
     /// in another order here).
     #[test]
     fn step_counters_and_the_overlap_stop_match_a_direct_count() {
-        for scheme in ["impulse", "verlet"] {
+        for scheme in [Scheme::Impulse, Scheme::Verlet] {
             let b = dense_box(2, scheme);
             let (cfg, mut parts) = (b.cfg.clone(), b.into_particles());
             for k in (0..parts.len()).step_by(9) {
@@ -2098,11 +2112,11 @@ mod tests {
     /// periodic face, in both schemes; particle arrays of unequal length are an error.
     #[test]
     fn positions_are_wrapped_into_the_box_and_arrays_checked() {
-        for scheme in ["impulse", "verlet"] {
+        for scheme in [Scheme::Impulse, Scheme::Verlet] {
             let mut p = crate::verify::dry_params(0.3, 0.0);
-            p.time.scheme = scheme.into();
+            p.time.scheme = scheme;
             let cfg = p.validate().expect("valid box");
-            let (d, l) = (cfg.d_p, cfg.domain.lx);
+            let (d, l) = (cfg.d_p, cfg.bounds.lx);
             // the largest listed pair distance (`RowKind::interior`)
             let reach = d + 2.0 * cfg.skin * cfg.d_p;
             let mut parts = Particles::default();

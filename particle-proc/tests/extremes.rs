@@ -6,14 +6,14 @@
 //! the dashpot bound, e_n ≤ 0.03 at t_c/Δt = 10 stopped with overlaps above 20 % of d_p.
 
 use particle_proc::bedgen::generate;
-use particle_proc::params::{ParticleParams, volume};
+use particle_proc::params::{Coupling, ParticleParams, Preset, Scheme, volume};
 
 /// Packing fraction of the bed's interior (2 d_p above the wall to 2 d_p below its top) and
 /// the bed height in d_p.
 fn bed(e_n: f64, e_wall: Option<f64>) -> (f64, f64) {
     let mut p = ParticleParams::default();
     let d = p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
     p.collision.e_n = e_n;
     p.collision.e_n_wall = e_wall;
     let cfg = p.validate().expect("extreme parameters are valid");
@@ -23,7 +23,7 @@ fn bed(e_n: f64, e_wall: Option<f64>) -> (f64, f64) {
     let top = zs.iter().cloned().fold(0.0, f64::max);
     let (z0, z1) = (2.0 * d, top - 2.0 * d);
     let vol: f64 = zs.iter().zip(&parts.d).filter(|(z, _)| **z > z0 && **z < z1).map(|(_, d)| volume(*d)).sum();
-    (vol / (cfg.domain.lx * cfg.domain.ly * (z1 - z0)), top / d)
+    (vol / (cfg.bounds.lx * cfg.bounds.ly * (z1 - z0)), top / d)
 }
 
 #[test]
@@ -50,12 +50,12 @@ fn a_bed_stays_stable_under_the_verlet_scheme_at_the_restitution_extremes() {
     for e in [1e-4, 0.01, 1.0] {
         let mut p = ParticleParams::default();
         let d = p.physics.d_p;
-        (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
+        (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.6, Some(800));
         p.collision.e_n = e;
         let (parts, _) = generate(&p.validate().expect("valid")).unwrap_or_else(|err| panic!("e_n = {e}: {err}"));
         let top = |x: &[[f64; 3]]| x.iter().map(|x| x[2]).fold(0.0, f64::max);
         let top0 = top(&parts.x);
-        (p.model.preset, p.model.coupling, p.time.scheme) = ("dry".into(), "dry".into(), "verlet".into());
+        (p.model.preset, p.model.coupling, p.time.scheme) = (Preset::Dry, Coupling::Dry, Scheme::Verlet);
         let mut dem = Dem::new(p.validate().expect("valid dry Verlet"), parts).expect("bed");
         let dt = dem.cfg.dt;
         for s in 0..2000 {

@@ -20,7 +20,7 @@ fn unequal_impact(e: f64, ratio: f64, steps: f64) -> f64 {
     (p.time.dt, p.time.min_steps_per_contact, p.time.max_dashpot) = (Some(dt), 1.0, 2.0);
     let cfg = p.validate().expect("valid impact parameters");
     let mut parts = Particles::default();
-    let (x0, y, z) = (0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, 0.5 * cfg.domain.z1);
+    let (x0, y, z) = (0.5 * cfg.bounds.lx, 0.5 * cfg.bounds.ly, 0.5 * cfg.bounds.z1);
     let gap = 1.3 * dt * 2.0;
     parts.push([x0 - 0.5 * d - 0.5 * gap, y, z], d, cfg.beta, false);
     parts.push([x0 + 0.5 * ratio * d + 0.5 * gap, y, z], ratio * d, cfg.beta, false);
@@ -54,7 +54,7 @@ fn unequal_spheres_rebound_with_the_restitution_at_10_steps_per_contact() {
 fn poly_bed(threads: usize) -> Particles {
     let mut p = ParticleParams::default();
     let d = p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.8, Some(600));
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (10.0 * d, 10.0 * d, 0.8, Some(600));
     p.bed.polydispersity = 0.2;
     p.threads = threads;
     generate(&p.validate().expect("polydisperse parameters")).expect("polydisperse bed").0

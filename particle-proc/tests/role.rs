@@ -1,19 +1,19 @@
 //! The `CoupledSolver` contract of `ParticleRole`: field masks per model, checkpoint/restart
 //! bit-exactness, the dry grid-free scene, and typed errors on bad input.
 
-use particle_proc::params::ParticleParams;
+use particle_proc::params::{Coupling, ParticleParams, Preset};
 use particle_proc::particles::Particles;
 use particle_proc::role::ParticleRole;
 use particle_proc::verify::threads::{shear_fields, small_scene};
 use schemas::solver::CoupledSolver;
 use schemas::{CouplingGrid, Field, FieldMask, NodeFields};
 
-fn masks(preset: &str) -> (FieldMask, FieldMask) {
+fn masks(preset: Preset) -> (FieldMask, FieldMask) {
     let mut p = small_scene(1);
-    p.model.preset = preset.into();
+    p.model.preset = preset;
     p.bed.n_particles = Some(0);
-    if preset == "dry" {
-        p.model.coupling = "dry".into();
+    if preset == Preset::Dry {
+        p.model.coupling = Coupling::Dry;
     }
     let r = ParticleRole::new(p.validate().unwrap(), Particles::default()).unwrap();
     (r.inputs(), r.outputs())
@@ -24,24 +24,24 @@ fn inputs_are_exactly_what_the_models_need() {
     use Field::*;
     let all = FieldMask::of(&[Velocity, PressureGradient, Vorticity, MaterialAcceleration]);
     let feedback = FieldMask::of(&[VolumeFraction, FeedbackForce]);
-    assert_eq!(masks("EL3"), (all, feedback));
+    assert_eq!(masks(Preset::EL3), (all, feedback));
     // EL3a: no lift but hydrodynamic torque → vorticity still needed
-    assert_eq!(masks("EL3a").0, all);
+    assert_eq!(masks(Preset::EL3a).0, all);
     // EL3c: no rotation, lift on → vorticity for the lift
-    assert_eq!(masks("EL3c").0, all);
+    assert_eq!(masks(Preset::EL3c).0, all);
     // EL3d: neither lift nor rotation → no vorticity
-    assert_eq!(masks("EL3d").0, FieldMask::of(&[Velocity, PressureGradient, MaterialAcceleration]));
-    assert_eq!(masks("dry"), (FieldMask::EMPTY, FieldMask::EMPTY));
+    assert_eq!(masks(Preset::EL3d).0, FieldMask::of(&[Velocity, PressureGradient, MaterialAcceleration]));
+    assert_eq!(masks(Preset::Dry), (FieldMask::EMPTY, FieldMask::EMPTY));
     let mut p = small_scene(1);
     (p.model.coupling, p.model.undisturbed, p.model.added_mass, p.bed.n_particles) =
-        ("one_way".into(), Some(false), Some(false), Some(0));
+        (Coupling::OneWay, Some(false), Some(false), Some(0));
     let r = ParticleRole::new(p.validate().unwrap(), Particles::default()).unwrap();
     assert_eq!((r.inputs(), r.outputs()), (FieldMask::of(&[Velocity, Vorticity]), FieldMask::EMPTY));
 }
 
 fn setup(p: &ParticleParams, bed: &Particles) -> (ParticleRole, CouplingGrid) {
     let mut role = ParticleRole::new(p.validate().unwrap(), bed.clone()).unwrap();
-    let dom = role.config().domain;
+    let dom = role.config().bounds;
     let g = CouplingGrid::uniform([16, 16, 33], dom.lx, dom.ly, dom.z0, dom.z1).unwrap();
     role.set_grid(g.clone()).unwrap();
     (role, g)
@@ -109,8 +109,8 @@ fn bed_stats_are_on_the_xy_nodes_and_flux_integrates_to_the_momentum() {
 #[test]
 fn a_dry_scene_runs_without_a_grid() {
     let mut p = small_scene(1);
-    p.model.preset = "dry".into();
-    p.model.coupling = "dry".into();
+    p.model.preset = Preset::Dry;
+    p.model.coupling = Coupling::Dry;
     p.bed.n_particles = Some(300);
     let mut r = ParticleRole::from_params(&p).unwrap();
     let dt = 5.0 * r.config().dt;

@@ -1,6 +1,7 @@
 //! The quick verification cases of `particle-proc verify` as tests: every row must pass.
 //! (References and tolerances are stated where the rows are built, in `src/verify/`.)
 
+use particle_proc::params::Scheme;
 use particle_proc::verify::{self, Row};
 
 fn assert_rows(rows: Vec<Row>) {
@@ -21,7 +22,7 @@ fn oblique_impacts_match_rigid_body_theory() {
 
 #[test]
 fn energy_is_conserved_for_elastic_frictionless_collisions() {
-    assert_rows(verify::energy::energy_rows(1000, "impulse", &[10.0, 20.0, 40.0]));
+    assert_rows(verify::energy::energy_rows(1000, Scheme::Impulse, &[10.0, 20.0, 40.0]));
 }
 
 #[test]
@@ -54,6 +55,6 @@ fn a_settled_bed_has_random_close_packing_and_a_fixed_bottom_layer() {
 #[test]
 fn the_verlet_scheme_converges_at_first_order_conserves_energy_and_is_deterministic() {
     assert_rows(verify::impact::verlet_restitution_rows());
-    assert_rows(verify::energy::energy_rows(1000, "verlet", &[10.0, 20.0]));
+    assert_rows(verify::energy::energy_rows(1000, Scheme::Verlet, &[10.0, 20.0]));
     assert_rows(verify::threads::verlet_thread_rows());
 }

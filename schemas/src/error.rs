@@ -17,8 +17,12 @@ impl ParamError {
     }
 
     /// Prefix the key with a section name: `collision.e_n` → `particles.collision.e_n`.
+    /// Keys of the scene's `[domain]` (`domain.lx`), which every section reads, are full paths
+    /// already and stay as they are.
     pub fn within(mut self, section: &str) -> Self {
-        self.key = format!("{section}.{}", self.key);
+        if !self.key.starts_with("domain.") {
+            self.key = format!("{section}.{}", self.key);
+        }
         self
     }
 }

@@ -4,6 +4,7 @@
 //!
 //! No physics and no I/O live here (DESIGN.md, "Layout").
 
+pub mod domain;
 pub mod error;
 pub mod fields;
 pub mod grid;
@@ -11,6 +12,7 @@ pub mod solver;
 pub mod verify;
 pub mod wire;
 
+pub use domain::{Domain, Forcing};
 pub use error::ParamError;
 pub use fields::{Field, FieldMask, FieldsMut, FieldsRef, NodeFields};
 pub use grid::CouplingGrid;

@@ -28,7 +28,7 @@ fn run(dir: &Path, name: &str, scene: &str) -> serde_json::Value {
 
 fn scene(steps: u64, scheme: &str, nodes: [usize; 3], particles: Option<usize>, fields_every: u64) -> String {
     let mut s = format!(
-        "[run]\nsteps = {steps}\ndt = 1e-4\nscheme = \"{scheme}\"\n[record]\nfields_every = {fields_every}\nstate_every = {fields_every}\n\
+        "[domain]\nlx = 1.0\nly = 1.0\nlz = 1.0\n[run]\nsteps = {steps}\ndt = 1e-4\nscheme = \"{scheme}\"\n[record]\nfields_every = {fields_every}\nstate_every = {fields_every}\n\
          [prescribed_flow]\nprofile = \"log_law\"\nnodes = {nodes:?}\n"
     );
     if let Some(n) = particles {
@@ -106,10 +106,10 @@ fn main() {
 /// A one-way SEM + DEM scene (a 0.5 × 0.25 box, 5 200 grid points, ~900 particles).
 fn sem_dem(scheme: &str, threads_fluid: usize, threads_particle: usize) -> String {
     format!(
-        "[run]\nsteps = 60\ndt = 1e-4\nscheme = \"{scheme}\"\n\
-         [fluid]\nlx = 0.5\nly = 0.25\nz1 = 1.1\nex = 4\ney = 2\nez = 5\norder = 5\nz_stretch = 1.3\nthreads = {threads_fluid}\n\
+        "[domain]\nlx = 0.5\nly = 0.25\nlz = 1.1\n[run]\nsteps = 60\ndt = 1e-4\nscheme = \"{scheme}\"\n\
+         [fluid]\nex = 4\ney = 2\nez = 5\norder = 5\nz_stretch = 1.3\nthreads = {threads_fluid}\n\
          [fluid.initial]\nkind = \"perturbed\"\nbase = \"reichardt\"\namplitude = 0.1\nseed = 1\n\
          [particles]\nthreads = {threads_particle}\n[particles.model]\npreset = \"EL3\"\ncoupling = \"one_way\"\n\
-         [particles.bed]\nlx = 0.5\nly = 0.25\nlz = 1.1\ndepth = 0.1\n"
+         [particles.bed]\ndepth = 0.1\n"
     )
 }

@@ -79,7 +79,8 @@ fn replay_reproduces_the_sem_fluid_bit_for_bit() {
     assert!(o.status.success(), "fluid replay: {}", text(&o));
     assert!(text(&o).contains("12 steps"), "{}", text(&o));
     // A changed Re_τ is caught at the first step it affects: the initial profile, in wall units.
-    let changed = write(&dir, "changed.toml", &sem_tracer_scene(12).replace("[fluid]\n", "[fluid]\nre_tau = 181.0\n"));
+    let changed =
+        write(&dir, "changed.toml", &sem_tracer_scene(12).replace("[domain]\n", "[domain]\nre_tau = 181.0\n"));
     let o = run_coupler(&["replay", mcap.to_str().unwrap(), "--drive", "fluid", "--scene", changed.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(text(&o).contains("first divergence at step 0: fluid/fields u[0]"), "{}", text(&o));

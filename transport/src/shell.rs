@@ -7,7 +7,9 @@ use schemas::solver::CoupledSolver;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// `serve --role R --prefix P --scene FILE --timeout S [--checkpoint-dir D] [--restore F]`.
+/// `serve --role R --prefix P --scene FILE --timeout S [--peer] [--two-way] [--checkpoint-dir D]
+/// [--restore F]`: the coupler's role spec (peer, two-way) comes with the arguments, so that a
+/// solver never derives it from the scene.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ServeArgs {
     /// `fluid` or `particle`.
@@ -19,6 +21,12 @@ pub struct ServeArgs {
     /// The effective scene (TOML) written by the coupler.
     #[arg(long)]
     pub scene: PathBuf,
+    /// The other solver takes part (absent for a dry granular or a pure-fluid scene).
+    #[arg(long)]
+    pub peer: bool,
+    /// The particles feed φ and f_pf back to the fluid.
+    #[arg(long)]
+    pub two_way: bool,
     /// Longest wait for any message, seconds (a guard: the coupler owns the step timeouts).
     #[arg(long, default_value_t = 600.0)]
     pub timeout: f64,
@@ -37,13 +45,8 @@ pub fn scene_text(args: &ServeArgs) -> Result<String, TransportError> {
 }
 
 /// Restores `solver` if asked to, then serves the run until `stop`. `scene_text` is the
-/// effective scene as read; `with_peer` whether the other solver takes part.
-pub fn run(
-    args: &ServeArgs,
-    solver: &mut dyn CoupledSolver,
-    scene_text: &str,
-    with_peer: bool,
-) -> Result<(), TransportError> {
+/// effective scene as read.
+pub fn run(args: &ServeArgs, solver: &mut dyn CoupledSolver, scene_text: &str) -> Result<(), TransportError> {
     if args.role != solver.role().name() {
         return Err(TransportError::Protocol {
             what: format!("--role {}: this executable serves the {} role", args.role, solver.role()),
@@ -58,7 +61,7 @@ pub fn run(
         prefix: RunPrefix::parse(&args.prefix)?,
         scene_hash: schemas::scene_hash(scene_text),
         timeout: Duration::from_secs_f64(args.timeout),
-        with_peer,
+        with_peer: args.peer,
     };
     let role = solver.role();
     let dir = args.checkpoint_dir.clone();

@@ -4,7 +4,7 @@
 //! fastest axis are one run of members (two where the axis wraps).
 
 use super::min_image;
-use crate::params::Domain;
+use crate::params::Bounds;
 use crate::particles::Particles;
 use crate::vec3::{V3, sub};
 use rayon::prelude::*;
@@ -96,7 +96,7 @@ pub(super) struct Cells {
 impl Cells {
     /// Bins the particles `p` at `x` into cells of at least `cut` (slabs along the periodic
     /// axis with more cells, their count by `slab_count`), in the buffers of the last binning.
-    pub(super) fn bin(&mut self, x: &[V3], p: &Particles, dom: &Domain, cut: f64, skin: f64) {
+    pub(super) fn bin(&mut self, x: &[V3], p: &Particles, dom: &Bounds, cut: f64, skin: f64) {
         let ls = [dom.lx, dom.ly, dom.z1 - dom.z0];
         let mut nc = ls.map(|l| ((l / cut).floor() as usize).max(1));
         let a = if nc[1] >= nc[0] { 1 } else { 0 };
@@ -178,7 +178,7 @@ impl Cells {
     /// particle of its own layer later in cell order and every particle of the next layer (none
     /// for the last of 2 slabs: slab 0's scan of layer 1 covers both sides), within the reach
     /// (d_i + d_j)/2 + skin, fixed–fixed pairs left out. Scanned cell by cell, then reordered.
-    pub(super) fn slab_rows(&self, s: usize, dom: &Domain, out: &mut SlabRows) {
+    pub(super) fn slab_rows(&self, s: usize, dom: &Bounds, out: &mut SlabRows) {
         let (nc, a, b) = (self.nc, self.a, self.b);
         let slabs = nc[a];
         let next = match slabs {
@@ -240,7 +240,7 @@ impl Cells {
 
     /// The partners of the particle at position `m` in cell order (of a cell with stencil
     /// `st`), written into `list`'s spare capacity; their count.
-    fn scan(&self, m: usize, st: &Stencil, dom: &Domain, list: &mut Vec<u32>) -> usize {
+    fn scan(&self, m: usize, st: &Stencil, dom: &Bounds, list: &mut Vec<u32>) -> usize {
         // own-layer ranges from m + 1 on: each pair of one layer once
         let mut ranges = st.ranges;
         for r in &mut ranges[..st.own] {
@@ -267,7 +267,7 @@ impl Cells {
         &self,
         m: usize,
         ranges: &[(u32, u32)],
-        dom: &Domain,
+        dom: &Bounds,
         out: &mut [MaybeUninit<u32>],
     ) -> usize {
         let qi = self.packed[m];

@@ -85,7 +85,7 @@ impl Dem {
         out: &CloseOut,
         sum: &mut ForceSummary,
     ) {
-        let (x, d, dom) = (out.x, &self.p.d[..], &self.cfg.domain);
+        let (x, d, dom) = (out.x, &self.p.d[..], &self.cfg.bounds);
         let reach_uni = self.uniform_d.unwrap_or(0.0);
         // (one diameter: the overlap relative to it by a product)
         let inv_d_uni = 1.0 / reach_uni;
@@ -216,7 +216,7 @@ impl Dem {
         out: &CloseOut,
         sum: &mut ForceSummary,
     ) {
-        let dom = &self.cfg.domain;
+        let dom = &self.cfg.bounds;
         // SAFETY: i is a particle of this slab: no other task writes it in this phase (this
         // task's drift came before); its velocities and mobility are written only by its
         // closing phase

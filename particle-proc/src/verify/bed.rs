@@ -13,7 +13,7 @@ pub fn bed_params(n: usize) -> ParticleParams {
     let l = area.sqrt();
     let per_layer = ((l / (1.2 * d)).floor()).powi(2);
     let layers = (n as f64 / per_layer).ceil();
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, 4.0 * d + 1.2 * d * (layers + 2.0), Some(n));
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (l, l, 4.0 * d + 1.2 * d * (layers + 2.0), Some(n));
     p
 }
 

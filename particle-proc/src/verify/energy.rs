@@ -4,20 +4,20 @@
 
 use super::{Row, dry_params, fit_slope};
 use crate::bedgen::Rng;
-use crate::params::{contact_time, volume};
+use crate::params::{Scheme, contact_time, volume};
 use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource};
 
 /// Relative energy change after 300 contact times and the number of collisions (total
 /// contact duration / t_c), at `steps` steps per contact with the integration `scheme`.
-pub fn energy_drift(n: usize, steps: f64, scheme: &str) -> (f64, f64) {
+pub fn energy_drift(n: usize, steps: f64, scheme: Scheme) -> (f64, f64) {
     let mut p = dry_params(1.0, 0.0);
-    p.time.scheme = scheme.into();
+    p.time.scheme = scheme;
     p.model.tangential = Some(false);
     let d = p.physics.d_p;
     let phi = 0.2;
     let l = (n as f64 * volume(d) / phi).cbrt();
-    (p.bed.lx, p.bed.ly, p.bed.lz) = (l, l, l);
+    (p.domain.lx, p.domain.ly, p.domain.lz) = (l, l, l);
     let m = p.physics.beta * volume(d);
     let tc = contact_time(0.5 * m, p.collision.k_c, 1.0);
     let dt = tc / steps;
@@ -56,9 +56,10 @@ pub fn energy_drift(n: usize, steps: f64, scheme: &str) -> (f64, f64) {
 
 /// Energy rows of `n` particles with the integration `scheme` (the Verlet rows are named
 /// `energy_verlet_…`); `ns`: the steps per contact, at least two.
-pub fn energy_rows(n: usize, scheme: &str, ns: &[f64]) -> Vec<Row> {
+pub fn energy_rows(n: usize, scheme: Scheme, ns: &[f64]) -> Vec<Row> {
     let res: Vec<(f64, f64)> = ns.iter().map(|s| energy_drift(n, *s, scheme)).collect();
-    let name = if scheme == "impulse" { format!("energy_n{n}") } else { format!("energy_{scheme}_n{n}") };
+    let name =
+        if scheme == Scheme::Impulse { format!("energy_n{n}") } else { format!("energy_{}_n{n}", scheme.name()) };
     let mut rows = Vec::new();
     for (s, (drift, coll)) in ns.iter().zip(&res) {
         // 1e-6 relative per collision: 4× the measured 2.5e-7 (impulse) and 11× the 9.2e-8

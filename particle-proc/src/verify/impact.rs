@@ -11,16 +11,16 @@
 //!   ∫|F_n| dt/(m v_n0) of the exact linear contact (1.45 at e_n = 0.3 instead of 1.3).
 
 use super::{Row, dry_params, fit_slope};
-use crate::params::{contact_time, volume};
+use crate::params::{Scheme, contact_time, volume};
 use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource};
 
 /// Measured restitution and contact time (relative to the exact ones) of a normal impact at
 /// `steps` steps per contact with the integration `scheme` (`time.scheme`); `phase` ∈ [0, 1)
 /// sets where in a step the contact begins.
-pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -> (f64, f64) {
+pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: Scheme) -> (f64, f64) {
     let mut p = dry_params(e, 0.0);
-    p.time.scheme = scheme.into();
+    p.time.scheme = scheme;
     p.model.tangential = Some(false);
     p.model.rotation = Some(false);
     let d = p.physics.d_p;
@@ -33,23 +33,23 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -
     let cfg = p.validate().expect("valid impact parameters");
     let v0 = 1.0;
     let mut parts = Particles::default();
-    let zc = 0.5 * cfg.domain.z1;
+    let zc = 0.5 * cfg.bounds.z1;
     // initial gap so that the first touch is `phase` of a step after the start
     let gap = (1.0 + phase) * dt * v0 * if wall { 1.0 } else { 2.0 };
     if wall {
-        parts.push([0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, cfg.domain.z0 + 0.5 * d + gap], d, cfg.beta, false);
+        parts.push([0.5 * cfg.bounds.lx, 0.5 * cfg.bounds.ly, cfg.bounds.z0 + 0.5 * d + gap], d, cfg.beta, false);
         parts.v[0] = [0.0, 0.0, -v0];
     } else {
-        let x0 = 0.5 * cfg.domain.lx;
-        parts.push([x0 - 0.5 * d - 0.5 * gap, 0.5 * cfg.domain.ly, zc], d, cfg.beta, false);
-        parts.push([x0 + 0.5 * d + 0.5 * gap, 0.5 * cfg.domain.ly, zc], d, cfg.beta, false);
+        let x0 = 0.5 * cfg.bounds.lx;
+        parts.push([x0 - 0.5 * d - 0.5 * gap, 0.5 * cfg.bounds.ly, zc], d, cfg.beta, false);
+        parts.push([x0 + 0.5 * d + 0.5 * gap, 0.5 * cfg.bounds.ly, zc], d, cfg.beta, false);
         parts.v[0] = [v0, 0.0, 0.0];
         parts.v[1] = [-v0, 0.0, 0.0];
     }
     let mut dem = Dem::new(cfg, parts).expect("impact set-up");
     let overlap = |dem: &Dem| {
         if wall {
-            0.5 * d - (dem.particles().x[0][2] - dem.cfg.domain.z0)
+            0.5 * d - (dem.particles().x[0][2] - dem.cfg.bounds.z0)
         } else {
             d - (dem.particles().x[1][0] - dem.particles().x[0][0])
         }
@@ -77,7 +77,7 @@ pub fn normal_impact(e: f64, steps: f64, wall: bool, phase: f64, scheme: &str) -
 }
 
 /// [`normal_impact`] with the contact beginning at 0, ¼, ½ and ¾ of a step.
-fn onset_phases(e: f64, steps: f64, wall: bool, scheme: &str) -> Vec<(f64, f64)> {
+fn onset_phases(e: f64, steps: f64, wall: bool, scheme: Scheme) -> Vec<(f64, f64)> {
     [0.0, 0.25, 0.5, 0.75].iter().map(|ph| normal_impact(e, steps, wall, *ph, scheme)).collect()
 }
 
@@ -96,7 +96,7 @@ pub fn restitution_rows() -> Vec<Row> {
             let worst: Vec<(f64, f64)> = ns
                 .iter()
                 .map(|n| {
-                    let res = onset_phases(e, *n, wall, "impulse");
+                    let res = onset_phases(e, *n, wall, Scheme::Impulse);
                     let worst_of = |f: fn(&(f64, f64), f64) -> f64| {
                         res.iter().map(|r| f(r, e)).max_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()))
                     };
@@ -135,7 +135,7 @@ pub fn restitution_rows() -> Vec<Row> {
     rows
 }
 
-/// The velocity-Verlet scheme's restitution (`time.scheme = "verlet"`, the LAMMPS-like
+/// The velocity-Verlet scheme's restitution (`time.scheme = Scheme::Verlet`, the LAMMPS-like
 /// trade of accuracy for one pair pass per step): its dashpot force jumps at onset and
 /// release and is sampled at the step ends, so the error is first order in Δt and large at
 /// low e_n (89 % at e_n = 0.05, 23 % at 0.3, 0.4 % at 0.99 at 10 steps per contact,
@@ -147,8 +147,9 @@ pub fn verlet_restitution_rows() -> Vec<Row> {
     for wall in [false, true] {
         let kind = if wall { "wall" } else { "pair" };
         for e in [0.05, 0.3, 0.7, 0.99] {
-            let worst =
-                |n: &f64| onset_phases(e, *n, wall, "verlet").iter().map(|r| (r.0 / e - 1.0).abs()).fold(0.0, f64::max);
+            let worst = |n: &f64| {
+                onset_phases(e, *n, wall, Scheme::Verlet).iter().map(|r| (r.0 / e - 1.0).abs()).fold(0.0, f64::max)
+            };
             let err: Vec<f64> = ns.iter().map(worst).collect();
             rows.push(Row::at_least(
                 format!("restitution_verlet_{kind}_e{e}_order"),
@@ -176,13 +177,13 @@ pub fn oblique_impact(tan_in: f64, e: f64, mu: f64, steps: f64) -> (f64, f64, f6
     let vn = 1.0;
     let vt = tan_in * vn;
     let mut parts = Particles::default();
-    parts.push([0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, cfg.domain.z0 + 0.5 * d + 0.5 * dt * vn], d, cfg.beta, false);
+    parts.push([0.5 * cfg.bounds.lx, 0.5 * cfg.bounds.ly, cfg.bounds.z0 + 0.5 * d + 0.5 * dt * vn], d, cfg.beta, false);
     parts.v[0] = [vt, 0.0, -vn];
     let mut dem = Dem::new(cfg, parts).expect("oblique set-up");
     let mut touched = false;
     for _ in 0..(20.0 * steps) as usize {
         dem.step(dt, &FluidSource::None).expect("oblique step");
-        let gap = dem.particles().x[0][2] - dem.cfg.domain.z0 - 0.5 * d;
+        let gap = dem.particles().x[0][2] - dem.cfg.bounds.z0 - 0.5 * d;
         if gap < 0.0 {
             touched = true;
         } else if touched {

@@ -10,7 +10,7 @@ pub mod impact;
 pub mod settling;
 pub mod threads;
 
-use crate::params::ParticleParams;
+use crate::params::{Coupling, ParticleParams, Preset, Scheme};
 
 pub use schemas::verify::Row;
 
@@ -18,13 +18,13 @@ pub use schemas::verify::Row;
 /// no body force, 12 d_p wide and high.
 pub fn dry_params(e: f64, mu: f64) -> ParticleParams {
     let mut p = ParticleParams::default();
-    p.model.preset = "dry".into();
-    p.model.coupling = "dry".into();
+    p.model.preset = Preset::Dry;
+    p.model.coupling = Coupling::Dry;
     p.model.body = Some(false);
     p.collision.e_n = e;
     p.collision.mu_c = mu;
     let l = 12.0 * p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (l, l, l, Some(0));
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (l, l, l, Some(0));
     p
 }
 
@@ -56,8 +56,8 @@ pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Report {
     case("restitution / contact_time", &impact::restitution_rows);
     case("restitution (verlet)", &impact::verlet_restitution_rows);
     case("oblique", &impact::oblique_rows);
-    case("energy", &|| energy::energy_rows(1000, "impulse", &[10.0, 20.0, 40.0]));
-    case("energy (verlet)", &|| energy::energy_rows(1000, "verlet", &[10.0, 20.0]));
+    case("energy", &|| energy::energy_rows(1000, Scheme::Impulse, &[10.0, 20.0, 40.0]));
+    case("energy (verlet)", &|| energy::energy_rows(1000, Scheme::Verlet, &[10.0, 20.0]));
     case("settling", &settling::settling_rows);
     case("interpolation", &coupling::interpolation_rows);
     case("deposition", &coupling::deposition_rows);

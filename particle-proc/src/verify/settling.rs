@@ -10,7 +10,7 @@
 
 use super::{Row, fit_slope};
 use crate::closures::drag_factor;
-use crate::params::{DragLaw, ParticleParams};
+use crate::params::{Coupling, DragChoice, DragLaw, ParticleParams, Preset};
 use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource};
 
@@ -43,14 +43,14 @@ pub fn terminal_re(law: DragLaw, ga: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-fn settling_params(ga: f64, law: &str, added_mass: bool) -> ParticleParams {
+fn settling_params(ga: f64, law: DragChoice, added_mass: bool) -> ParticleParams {
     let mut p = ParticleParams::default();
-    p.model.preset = "EL3".into();
-    p.model.coupling = "one_way".into();
-    p.model.drag = Some(law.into());
+    p.model.preset = Preset::EL3;
+    p.model.coupling = Coupling::OneWay;
+    p.model.drag = Some(law);
     (p.model.undisturbed, p.model.lift, p.model.added_mass, p.model.rotation) =
         (Some(false), Some(false), Some(added_mass), Some(false));
-    let (re_tau, d) = (p.physics.re_tau, p.physics.d_p);
+    let (re_tau, d) = (p.domain.re_tau, p.physics.d_p);
     p.physics.shields = (re_tau * d / ga).powi(2); // Ga = Re_τ d/√Θ
     p.bed.n_particles = Some(0);
     // no contacts occur: the Δt limits of the collision model do not apply
@@ -62,13 +62,13 @@ fn settling_params(ga: f64, law: &str, added_mass: bool) -> ParticleParams {
 /// Simulated settling: returns (time, speed) samples; the particle starts at rest near the top.
 fn settle(p: &ParticleParams, dt: f64, t_end: f64, height: f64) -> Vec<(f64, f64)> {
     let mut p = p.clone();
-    p.bed.lz = height;
-    p.bed.lx = 12.0 * p.physics.d_p;
-    p.bed.ly = p.bed.lx;
+    p.domain.lz = height;
+    p.domain.lx = 12.0 * p.physics.d_p;
+    p.domain.ly = p.domain.lx;
     p.time.dt = Some(dt);
     let cfg = p.validate().expect("valid settling parameters");
     let mut parts = Particles::default();
-    parts.push([0.5 * cfg.domain.lx, 0.5 * cfg.domain.ly, cfg.domain.z1 - cfg.d_p], cfg.d_p, cfg.beta, false);
+    parts.push([0.5 * cfg.bounds.lx, 0.5 * cfg.bounds.ly, cfg.bounds.z1 - cfg.d_p], cfg.d_p, cfg.beta, false);
     let mut dem = Dem::new(cfg, parts).expect("settling set-up");
     let mut out = vec![(0.0, 0.0)];
     let n = (t_end / dt).round() as usize;
@@ -80,9 +80,9 @@ fn settle(p: &ParticleParams, dt: f64, t_end: f64, height: f64) -> Vec<(f64, f64
 }
 
 /// Terminal Re measured with `law` at `ga`.
-pub fn measured_terminal_re(ga: f64, law: &str, re_ref: f64) -> f64 {
+pub fn measured_terminal_re(ga: f64, law: DragChoice, re_ref: f64) -> f64 {
     let p = settling_params(ga, law, false);
-    let (re_tau, d, beta) = (p.physics.re_tau, p.physics.d_p, p.physics.beta);
+    let (re_tau, d, beta) = (p.domain.re_tau, p.physics.d_p, p.physics.beta);
     let w = re_ref / (re_tau * d);
     let f = re_ref / (ga * ga / 18.0); // 1/drag factor at terminal speed
     let tau = beta * d * d * re_tau / 18.0 * f;
@@ -95,12 +95,12 @@ pub fn measured_terminal_re(ga: f64, law: &str, re_ref: f64) -> f64 {
 pub fn settling_rows() -> Vec<Row> {
     let mut rows = Vec::new();
     for (ga, re) in reference_table().into_iter().filter(|(g, _)| (1.0..=200.0).contains(g)) {
-        let m = measured_terminal_re(ga, "schiller_naumann", re);
+        let m = measured_terminal_re(ga, DragChoice::SchillerNaumann, re);
         // 1 % (the tolerance); the run lasts 40 response times, so the remaining
         // transient is far below it
         rows.push(Row::new(format!("settling_schiller_naumann_Ga{ga}"), "Re_t", m, re, 0.01 * re));
         let re1 = terminal_re(DragLaw::D1, ga);
-        let m1 = measured_terminal_re(ga, "d1", re1);
+        let m1 = measured_terminal_re(ga, DragChoice::D1, re1);
         rows.push(Row::new(format!("settling_d1_Ga{ga}"), "Re_t (eq. 9, phi = 0)", m1, re1, 0.01 * re1));
     }
     rows.extend(stokes_transient_rows());
@@ -110,8 +110,8 @@ pub fn settling_rows() -> Vec<Row> {
 /// Error of the Stokes transient at t = 2τ for Δt = τ/k.
 pub fn stokes_transient_error(k: f64) -> f64 {
     let ga = 1.0;
-    let p = settling_params(ga, "stokes", true);
-    let (re_tau, d, beta) = (p.physics.re_tau, p.physics.d_p, p.physics.beta);
+    let p = settling_params(ga, DragChoice::Stokes, true);
+    let (re_tau, d, beta) = (p.domain.re_tau, p.physics.d_p, p.physics.beta);
     let tau = (beta + 0.5) * d * d * re_tau / 18.0;
     let w = ga * ga / 18.0 / (re_tau * d);
     let s = settle(&p, tau / k, 2.0 * tau, 10.0 * d + 3.0 * w * tau);

@@ -5,7 +5,7 @@
 
 use super::{Row, dry_params};
 use crate::bedgen::Rng;
-use crate::params::ParticleParams;
+use crate::params::{ParticleParams, Scheme};
 use crate::particles::Particles;
 use crate::role::ParticleRole;
 use crate::solver::{Dem, FluidSource};
@@ -16,7 +16,7 @@ use schemas::{CouplingGrid, Field, NodeFields};
 pub fn small_scene(threads: usize) -> ParticleParams {
     let mut p = ParticleParams::default();
     let d = p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz, p.bed.n_particles) = (16.0 * d, 16.0 * d, 0.4, Some(1500));
+    (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (16.0 * d, 16.0 * d, 0.4, Some(1500));
     p.threads = threads;
     p
 }
@@ -50,7 +50,7 @@ pub fn shear_fields(g: &CouplingGrid, mask: schemas::FieldMask) -> NodeFields {
 /// Runs `steps` coupling steps; returns the final state and published outputs.
 pub fn run_scene(threads: usize, steps: u64) -> (Vec<f64>, Vec<f64>) {
     let mut role = ParticleRole::from_params(&small_scene(threads)).expect("small scene");
-    let dom = role.config().domain;
+    let dom = role.config().bounds;
     let g = CouplingGrid::uniform([16, 16, 33], dom.lx, dom.ly, dom.z0, dom.z1).expect("grid");
     role.set_grid(g.clone()).expect("grid accepted");
     let fields = shear_fields(&g, role.inputs());
@@ -81,19 +81,19 @@ pub fn thread_rows() -> Vec<Row> {
 
 /// A dense dry box with friction, rolling resistance and both walls: 300 particles of
 /// diameters 0.9–1.0 d_p with random velocities in a 6 × 7 × 5 d_p box (e_n = 0.3, μ = 0.4).
-pub fn dense_box(threads: usize, scheme: &str) -> Dem {
+pub fn dense_box(threads: usize, scheme: Scheme) -> Dem {
     dense_box_of(threads, scheme, [6, 7], 300)
 }
 
 /// [`dense_box`] of `nx × ny × 5` d_p with `n` particles in layers of `nx × ny`.
-pub fn dense_box_of(threads: usize, scheme: &str, [nx, ny]: [usize; 2], n: usize) -> Dem {
+pub fn dense_box_of(threads: usize, scheme: Scheme, [nx, ny]: [usize; 2], n: usize) -> Dem {
     let mut p = dry_params(0.3, 0.4);
     p.model.rolling = Some(true);
     p.collision.max_overlap = 0.5;
-    p.time.scheme = scheme.into();
+    p.time.scheme = scheme;
     p.threads = threads;
     let d = p.physics.d_p;
-    (p.bed.lx, p.bed.ly, p.bed.lz) = (nx as f64 * d, ny as f64 * d, 5.0 * d);
+    (p.domain.lx, p.domain.ly, p.domain.lz) = (nx as f64 * d, ny as f64 * d, 5.0 * d);
     let cfg = p.validate().expect("valid box");
     let mut rng = Rng::new(11);
     let mut parts = Particles::default();
@@ -115,7 +115,7 @@ pub fn state_bits(dem: &Dem) -> Vec<u64> {
 /// [`dense_box`] with the Verlet scheme, 300 steps on 1 and 2 threads.
 pub fn verlet_thread_rows() -> Vec<Row> {
     let run = |threads: usize| {
-        let mut dem = dense_box(threads, "verlet");
+        let mut dem = dense_box(threads, Scheme::Verlet);
         let dt = dem.cfg.dt;
         for _ in 0..300 {
             dem.step(dt, &FluidSource::None).expect("box step");

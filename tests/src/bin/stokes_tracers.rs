@@ -231,9 +231,7 @@ fn run() -> Result<()> {
     if !p.tau.is_finite() || p.tau <= 0.0 || p.n == 0 {
         bail!("[external_particles.settings]: tau must be > 0 and n >= 1 (tau = {}, n = {})", p.tau, p.n);
     }
-    let two_way = scene.get("coupling").and_then(|c| c.get("two_way")).and_then(|v| v.as_bool()).unwrap_or(false);
-    let with_peer = scene.contains_key("fluid") || scene.contains_key("prescribed_flow");
-    let mut solver = Tracers { p, two_way, grid: None, s: Default::default(), drag: Default::default() };
-    transport::shell::run(&args, &mut solver, &text, with_peer)?;
+    let mut solver = Tracers { p, two_way: args.two_way, grid: None, s: Default::default(), drag: Default::default() };
+    transport::shell::run(&args, &mut solver, &text)?;
     Ok(())
 }

@@ -39,6 +39,11 @@ pub fn scratch(name: &str) -> PathBuf {
 pub fn tracer_scene(steps: u64, scheme: &str, tau: f64) -> String {
     format!(
         r#"
+[domain]
+lx = 1.0
+ly = 1.0
+lz = 1.0
+
 [run]
 steps = {steps}
 dt = 1e-3
@@ -66,6 +71,11 @@ tau = {tau}
 pub fn sem_tracer_scene(steps: u64) -> String {
     format!(
         r#"
+[domain]
+lx = 1.0
+ly = 0.5
+lz = 1.0
+
 [run]
 steps = {steps}
 dt = 3e-4
@@ -75,9 +85,6 @@ timeout = 30.0
 particle = "{exe}"
 
 [fluid]
-lx = 1.0
-ly = 0.5
-z1 = 1.0
 ex = 4
 ey = 2
 ez = 4

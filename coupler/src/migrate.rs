@@ -1,0 +1,180 @@
+//! Older scene files: the keys that moved to `[domain]` (the box, Re_τ and the driving used to
+//! be written in the fluid and the particle sections, with nothing to say they agreed).
+//!
+//! [`domain_keys`] moves each one found into `[domain]` and returns one note per key moved.
+//! Two keys that set the same domain value differently are an error that names both, so an
+//! old scene whose fluid and particle boxes differed is refused instead of run inconsistently.
+
+use schemas::ParamError;
+use toml::{Table, Value};
+
+/// How an old key's value becomes `[domain]` entries.
+#[derive(Clone, Copy)]
+enum Moved {
+    /// The same value under another name.
+    Same(&'static str),
+    /// `[lx, ly, lz]` (`prescribed_flow.lengths`).
+    Lengths,
+    /// A G vector (`particles.physics.g`): a pressure-gradient forcing.
+    GradientVector,
+    /// G along x (`prescribed_flow.g`): a pressure-gradient forcing (g, 0, 0).
+    GradientX,
+}
+
+/// (section path, old key, where it went).
+const MOVED: &[(&str, &str, Moved)] = &[
+    ("fluid", "re_tau", Moved::Same("re_tau")),
+    ("fluid", "lx", Moved::Same("lx")),
+    ("fluid", "ly", Moved::Same("ly")),
+    ("fluid", "z1", Moved::Same("lz")),
+    ("fluid", "forcing", Moved::Same("forcing")),
+    ("particles.physics", "re_tau", Moved::Same("re_tau")),
+    ("particles.physics", "g", Moved::GradientVector),
+    ("particles.bed", "lx", Moved::Same("lx")),
+    ("particles.bed", "ly", Moved::Same("ly")),
+    ("particles.bed", "lz", Moved::Same("lz")),
+    ("prescribed_flow", "re_tau", Moved::Same("re_tau")),
+    ("prescribed_flow", "g", Moved::GradientX),
+    ("prescribed_flow", "lengths", Moved::Lengths),
+];
+
+fn section<'a>(table: &'a mut Table, path: &str) -> Option<&'a mut Table> {
+    path.split('.').try_fold(table, |t, k| t.get_mut(k)?.as_table_mut())
+}
+
+fn gradient(g: Value) -> Value {
+    let mut t = Table::new();
+    t.insert("kind".into(), Value::String("pressure_gradient".into()));
+    t.insert("g".into(), g);
+    Value::Table(t)
+}
+
+/// Numbers compare by value (`1` = `1.0`), tables and arrays element by element.
+fn same(a: &Value, b: &Value) -> bool {
+    let num = |v: &Value| match v {
+        Value::Integer(i) => Some(*i as f64),
+        Value::Float(f) => Some(*f),
+        _ => None,
+    };
+    match (a, b) {
+        (Value::Array(x), Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(p, q)| same(p, q)),
+        (Value::Table(x), Value::Table(y)) => {
+            x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w)))
+        }
+        _ => match (num(a), num(b)) {
+            (Some(p), Some(q)) => p == q,
+            _ => a == b,
+        },
+    }
+}
+
+/// The `[domain]` entries an old key's value stands for.
+fn entries(how: Moved, key: &str, v: Value) -> Result<Vec<(&'static str, Value)>, ParamError> {
+    Ok(match how {
+        Moved::Same(k) => vec![(k, v)],
+        Moved::GradientVector => vec![("forcing", gradient(v))],
+        Moved::GradientX => vec![("forcing", gradient(Value::Array(vec![v, Value::Float(0.0), Value::Float(0.0)])))],
+        Moved::Lengths => match v {
+            Value::Array(l) if l.len() == 3 => ["lx", "ly", "lz"].into_iter().zip(l).collect(),
+            other => return Err(ParamError::new(key, other, "three lengths [lx, ly, lz] (now domain.lx, ly, lz)")),
+        },
+    })
+}
+
+/// Moves the keys of [`MOVED`] found in `table` into its `[domain]`; `fluid.z0` (the floor,
+/// now always z = 0) is dropped when it is 0 and refused otherwise. Returns a note per key.
+pub fn domain_keys(table: &mut Table) -> Result<Vec<String>, ParamError> {
+    let mut notes = Vec::new();
+    if let Some(f) = section(table, "fluid")
+        && let Some(z0) = f.remove("z0")
+    {
+        if !same(&z0, &Value::Float(0.0)) {
+            return Err(ParamError::new("fluid.z0", z0, "0: the floor is z = 0 and the height domain.lz"));
+        }
+        notes.push("`fluid.z0` = 0 dropped (the floor is always z = 0)".to_string());
+    }
+    // Where each domain entry came from: the [domain] table itself, or an old key.
+    let mut from: Vec<(String, String)> = Vec::new();
+    let mut domain = match table.remove("domain") {
+        Some(Value::Table(d)) => d,
+        Some(other) => return Err(ParamError::new("domain", other, "a table")),
+        None => Table::new(),
+    };
+    from.extend(domain.keys().map(|k| (k.clone(), format!("domain.{k}"))));
+    for &(path, key, how) in MOVED {
+        let Some(v) = section(table, path).and_then(|s| s.remove(key)) else { continue };
+        let old = format!("{path}.{key}");
+        for (entry, value) in entries(how, &old, v)? {
+            match domain.get(entry) {
+                Some(have) if !same(have, &value) => {
+                    let (_, src) = from.iter().find(|(e, _)| *e == entry).expect("recorded");
+                    return Err(ParamError::new(
+                        &old,
+                        value,
+                        format!("equal to `{src}` = {have}: both set domain.{entry}; write it once, in [domain]"),
+                    ));
+                }
+                Some(_) => {}
+                None => {
+                    domain.insert(entry.into(), value);
+                    from.push((entry.into(), old.clone()));
+                }
+            }
+        }
+        notes.push(format!("`{old}` moved to [domain]"));
+    }
+    if !domain.is_empty() || !notes.is_empty() {
+        table.insert("domain".into(), Value::Table(domain));
+    }
+    Ok(notes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn migrate(text: &str) -> Result<(Table, Vec<String>), ParamError> {
+        let mut t: Table = toml::from_str(text).unwrap();
+        let notes = domain_keys(&mut t)?;
+        Ok((t, notes))
+    }
+
+    #[test]
+    fn old_keys_move_to_domain() {
+        let (t, notes) = migrate(
+            "[fluid]\nlx = 0.5\nz0 = 0.0\nz1 = 1.1\n[fluid.forcing]\nkind = 'pressure_gradient'\ng = [1.0, 0.0, 0.0]\n\
+             [particles.physics]\ng = [1, 0, 0]\nshields = 0.05\n[particles.bed]\nlx = 0.5\nlz = 1.1\n",
+        )
+        .unwrap();
+        let d = t["domain"].as_table().unwrap();
+        assert_eq!((d["lx"].as_float(), d["lz"].as_float()), (Some(0.5), Some(1.1)));
+        assert_eq!(d["forcing"]["kind"].as_str(), Some("pressure_gradient"));
+        assert!(t["fluid"].get("lx").is_none() && t["particles"]["bed"].get("lx").is_none());
+        assert_eq!(t["particles"]["physics"]["shields"].as_float(), Some(0.05));
+        assert_eq!(notes.len(), 7, "{notes:?}");
+        assert!(notes.iter().any(|n| n.contains("particles.bed.lz")));
+    }
+
+    #[test]
+    fn two_keys_that_disagree_are_named_both() {
+        let e = migrate("[fluid]\nlx = 0.5\n[particles.bed]\nlx = 0.6\n").unwrap_err();
+        assert_eq!(e.key, "particles.bed.lx");
+        assert!(e.allowed.contains("`fluid.lx` = 0.5"), "{e}");
+        let e = migrate("[domain]\nre_tau = 180.0\n[fluid]\nre_tau = 395.0\n").unwrap_err();
+        assert!(e.key == "fluid.re_tau" && e.allowed.contains("`domain.re_tau` = 180"), "{e}");
+        let e = migrate("[fluid]\nz0 = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "fluid.z0");
+        let (t, _) = migrate("[prescribed_flow]\nlengths = [1.0, 0.5, 1.2]\ng = 2.0\n").unwrap();
+        assert_eq!(t["domain"]["ly"].as_float(), Some(0.5));
+        assert_eq!(t["domain"]["forcing"]["g"][0].as_float(), Some(2.0));
+        assert!(migrate("[prescribed_flow]\nlengths = [1.0, 0.5]\n").is_err());
+    }
+
+    #[test]
+    fn a_new_scene_is_untouched() {
+        let text = "[domain]\nlx = 0.5\n[fluid]\norder = 5\n";
+        let (t, notes) = migrate(text).unwrap();
+        assert!(notes.is_empty());
+        assert_eq!(t, toml::from_str::<Table>(text).unwrap());
+    }
+}
