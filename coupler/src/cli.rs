@@ -77,15 +77,21 @@ enum Cmd {
         #[arg(long, default_value = "runs/verify")]
         work: PathBuf,
     },
-    /// Bedload statistics of a run: flux and q* vs Wong & Parker / MPM, coarse graining and
-    /// time averaging of the scatter; CSV, SVG plots and analysis.json in --out.
+    /// Bedload statistics of runs: q* and the measured Shields stress vs Wong & Parker / MPM
+    /// (Fig. 3), the Table 4 comparisons, coarse graining and time averaging of the scatter;
+    /// CSV, SVG plots and JSON in --out. Recordings of one scene are legs of one run.
     Analyze {
-        recording: PathBuf,
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
         #[arg(long, default_value = "runs/analysis")]
         out: PathBuf,
-        /// Average from this simulated time (default: the second half of the run).
+        /// Average from this time after the release of the frozen bed (default 0.5; without
+        /// a spin-up: the second half of the run).
         #[arg(long)]
         from: Option<f64>,
+        /// …to this time after release (default 2).
+        #[arg(long)]
+        to: Option<f64>,
     },
     /// Write a recording's fields, feedback, bed statistics and particles as VTK files
     /// (`.vtr`, `.vtp`, one `.pvd` series per stream) for ParaView.
@@ -206,14 +212,18 @@ pub fn main() -> ExitCode {
             eprintln!("all {} rows pass", rows.len());
             Ok(())
         })(),
-        Cmd::Analyze { recording, out, from } => (|| {
-            let a = crate::analyze::analyze(&recording, &out, from)?;
-            println!("{}", serde_json::to_string_pretty(&a)?);
-            println!("wrote flux.csv, coarse_graining.csv, time_averaging.csv and plots to {}", out.display());
+        Cmd::Analyze { recordings, out, from, to } => (|| {
+            let window = crate::post::analyze::Window { from, to };
+            let stats = crate::post::summary::analyze(&recordings, &out, window)?;
+            match stats.as_slice() {
+                [one] => println!("{}", serde_json::to_string_pretty(one)?),
+                many => print!("{}", crate::post::summary::cases_csv(many)),
+            }
+            println!("wrote cases.csv, flux_vs_shields.svg and each case's CSV and plots to {}", out.display());
             Ok(())
         })(),
         Cmd::Export { recording, vtk } => (|| {
-            for (series, n) in crate::export::export_vtk(&recording, &vtk)? {
+            for (series, n) in crate::post::export::export_vtk(&recording, &vtk)? {
                 println!("{series}: {n} files, {}", vtk.join(format!("{series}.pvd")).display());
             }
             Ok(())

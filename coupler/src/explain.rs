@@ -52,6 +52,7 @@ pub fn explain(scene: &Scene) -> Value {
         put("dt_dem_limit", json!(d.dt_limit));
         put("tau_p", json!(d.tau_p));
         put("n_particles", json!(d.n_particles));
+        put("expected_bed_surface", json!(d.expected_bed_surface));
         put("particle_fields", json!(cfg.model.fluid_fields().fields().map(|f| f.name()).collect::<Vec<_>>()));
     } else {
         for k in ["d_p", "Theta", "Ga", "theta_cr", "t_c", "n_particles"] {

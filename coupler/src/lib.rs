@@ -1,21 +1,18 @@
 //! The bedload coupler: scene files, the solver processes and the handshake between them,
 //! MCAP recording and replay, and the analysis of recordings (DESIGN.md).
 
-pub mod analyze;
 pub mod cli;
 pub mod explain;
-pub mod export;
 pub mod handshake;
 pub mod migrate;
 pub mod plane;
+pub mod post;
 pub mod record;
 pub mod replay;
 pub mod roles;
 pub mod scene;
 pub mod supervise;
-pub mod svg;
 pub mod verify;
-pub mod vtk;
 
 use std::collections::BTreeMap;
 

@@ -123,10 +123,36 @@ pub fn domain_keys(table: &mut Table) -> Result<Vec<String>, ParamError> {
         }
         notes.push(format!("`{old}` moved to [domain]"));
     }
+    if !notes.is_empty() {
+        pin_particle_count(table, &domain, &mut notes);
+    }
     if !domain.is_empty() || !notes.is_empty() {
         table.insert("domain".into(), Value::Table(domain));
     }
     Ok(notes)
+}
+
+/// An older file's `bed.depth` gave the count at a bulk packing of 0.6 (now the wanted mean
+/// bed surface, `particle_proc::params::SURFACE_PACKING`): the count it gave is written
+/// as `bed.n_particles`, so that the old scene runs (and replays) the same bed.
+fn pin_particle_count(table: &mut Table, domain: &Table, notes: &mut Vec<String>) {
+    let num = |t: Option<&Value>, default: f64| match t {
+        Some(Value::Float(f)) => *f,
+        Some(Value::Integer(i)) => *i as f64,
+        _ => default,
+    };
+    let Some(p) = table.get_mut("particles").and_then(Value::as_table_mut) else { return };
+    let d = num(p.get("physics").and_then(|s| s.get("d_p")), 0.025);
+    let bed = p.entry("bed").or_insert_with(|| Value::Table(Table::new()));
+    let Some(bed) = bed.as_table_mut() else { return };
+    if bed.contains_key("n_particles") {
+        return;
+    }
+    let (lx, ly) =
+        (num(domain.get("lx"), 4.0 * std::f64::consts::PI), num(domain.get("ly"), 4.0 * std::f64::consts::PI / 3.0));
+    let n = (0.6 * lx * ly * num(bed.get("depth"), 0.31) / particle_proc::params::volume(d)).round() as i64;
+    bed.insert("n_particles".into(), Value::Integer(n));
+    notes.push(format!("`particles.bed.depth` of an older file pinned as `particles.bed.n_particles` = {n}"));
 }
 
 #[cfg(test)]
@@ -151,8 +177,11 @@ mod tests {
         assert_eq!(d["forcing"]["kind"].as_str(), Some("pressure_gradient"));
         assert!(t["fluid"].get("lx").is_none() && t["particles"]["bed"].get("lx").is_none());
         assert_eq!(t["particles"]["physics"]["shields"].as_float(), Some(0.05));
-        assert_eq!(notes.len(), 7, "{notes:?}");
+        assert_eq!(notes.len(), 8, "{notes:?}");
         assert!(notes.iter().any(|n| n.contains("particles.bed.lz")));
+        // the count an old depth gave (bulk packing 0.6, default depth 0.31) is pinned
+        let n = (0.6 * 0.5 * 4.0 * std::f64::consts::PI / 3.0 * 0.31 / particle_proc::params::volume(0.025)).round();
+        assert_eq!(t["particles"]["bed"]["n_particles"].as_integer(), Some(n as i64));
     }
 
     #[test]

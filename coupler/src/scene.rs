@@ -380,14 +380,17 @@ mod tests {
     fn every_shipped_scene_validates() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
         let mut n = 0;
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "toml") {
-                Scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
-                n += 1;
+        for d in [dir.clone(), dir.join("scaled")] {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "toml") {
+                    let s = Scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                    assert!(s.notes.is_empty(), "{}: written in an older form: {:?}", p.display(), s.notes);
+                    n += 1;
+                }
             }
         }
-        assert!(n >= 10, "only {n} scenes");
+        assert!(n >= 24, "only {n} scenes");
     }
 
     #[test]
@@ -418,11 +421,15 @@ mod tests {
     fn an_old_scene_migrates_to_the_same_effective_scene() {
         let old = "[fluid]\nlx = 0.5\nly = 0.25\nz0 = 0.0\nz1 = 1.1\nex = 4\ney = 2\nez = 5\norder = 5\n\
                    [particles.bed]\nlx = 0.5\nly = 0.25\nlz = 1.1\ndepth = 0.1\n";
-        let new = "[domain]\nlx = 0.5\nly = 0.25\nlz = 1.1\n[fluid]\nex = 4\ney = 2\nez = 5\norder = 5\n\
-                   [particles.bed]\ndepth = 0.1\n";
-        let (a, b) = (Scene::parse(old, "old").unwrap(), Scene::parse(new, "new").unwrap());
+        // the old depth's count (bulk packing 0.6) is pinned
+        let n = (0.6 * 0.5 * 0.25 * 0.1 / particle_proc::params::volume(0.025)).round();
+        let new = format!(
+            "[domain]\nlx = 0.5\nly = 0.25\nlz = 1.1\n[fluid]\nex = 4\ney = 2\nez = 5\norder = 5\n\
+             [particles.bed]\ndepth = 0.1\nn_particles = {n}\n"
+        );
+        let (a, b) = (Scene::parse(old, "old").unwrap(), Scene::parse(&new, "new").unwrap());
         assert_eq!(a.to_toml(), b.to_toml());
-        assert_eq!(a.notes.len(), 7, "{:?}", a.notes);
+        assert_eq!(a.notes.len(), 8, "{:?}", a.notes);
         assert!(b.notes.is_empty());
         // both solvers see the one domain
         assert_eq!(a.fluid.as_ref().unwrap().domain, a.domain);

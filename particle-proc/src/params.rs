@@ -172,7 +172,9 @@ impl Default for TimeParams {
 #[serde(deny_unknown_fields, default)]
 pub struct BedParams {
     pub seed: u64,
-    /// Bed depth used to derive the particle count (default 0.31, Table 2).
+    /// The mean bed surface ⟨z_b⟩ wanted (φ = 0.1, docs/physics.md "Bed statistics"),
+    /// from which the particle count follows with [`SURFACE_PACKING`] (default 0.31: the
+    /// paper's flow depth 1 over L_z = 1.31).
     pub depth: f64,
     /// Explicit particle count (overrides `depth`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -453,6 +455,8 @@ pub struct Derived {
     pub n_particles: usize,
     /// Stokes response time (β + C_m) d_p² Re_τ / 18 (C_m = ½ with added mass, else 0).
     pub tau_p: f64,
+    /// The mean bed surface ⟨z_b⟩ the count gives, N V_p/(L_x L_y SURFACE_PACKING).
+    pub expected_bed_surface: f64,
 }
 
 impl Derived {
@@ -467,9 +471,17 @@ impl Derived {
             ("dt", self.dt),
             ("n_particles", self.n_particles as f64),
             ("tau_p", self.tau_p),
+            ("expected_bed_surface", self.expected_bed_surface),
         ]
     }
 }
+
+/// Solid depth N V_p/(L_x L_y) per unit of the settled bed's mean surface ⟨z_b⟩, as the bed
+/// generator makes it (EL3 collision model, monodisperse d_p = 0.025): 0.577, measured with
+/// `examples/bed_surface.rs` on the scaled box 1.68 × 0.70 (26 736 particles, seed 1:
+/// ⟨z_b⟩ = 0.3223). It turns `bed.depth` (a wanted ⟨z_b⟩) into a particle count. The
+/// paper's 1.3 M particles under ⟨z_b⟩ ≈ 0.31–0.325 are 0.62–0.65 (their bulk packing).
+pub const SURFACE_PACKING: f64 = 0.577;
 
 /// Particle volume π d³/6.
 pub fn volume(d: f64) -> f64 {
@@ -618,7 +630,7 @@ impl ParticleParams {
                 if depth > lz {
                     return Err(ParamError::new("bed.depth", depth, format!("<= domain.lz = {lz}")));
                 }
-                (0.6 * lx * ly * depth / volume(d_p)).round() as usize
+                (SURFACE_PACKING * lx * ly * depth / volume(d_p)).round() as usize
             }
         };
         if n_particles > u32::MAX as usize / 2 {
@@ -703,6 +715,8 @@ impl Config {
             dt: self.dt,
             n_particles: self.n_particles,
             tau_p: (self.beta + c_m) * self.d_p * self.d_p * self.re_tau / 18.0,
+            expected_bed_surface: self.n_particles as f64 * volume(self.d_p)
+                / (self.bounds.lx * self.bounds.ly * SURFACE_PACKING),
         }
     }
 

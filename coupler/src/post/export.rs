@@ -1,8 +1,8 @@
 //! `coupler export RUN.mcap --vtk DIR`: every recorded field, feedback, bed and particle
 //! sample as VTK files plus one `.pvd` time series per stream, for ParaView.
 
+use crate::post::vtk::{Array, write_collection, write_points, write_rectilinear};
 use crate::record::{RecordError, parse_field_bytes, read_all};
-use crate::vtk::{Array, write_collection, write_points, write_rectilinear};
 use schemas::solver::{BED_LAYOUT, FLUID_BED_LAYOUT, STATE_LAYOUT};
 use schemas::{CouplingGrid, FieldMask};
 use std::collections::BTreeMap;
