@@ -1,4 +1,4 @@
-//! The `coupler` command line (DESIGN.md, "The user's commands"); `main.rs` only calls [`main`].
+//! The `coupler` command line (docs/design.md, "The user's commands"); `main.rs` only calls [`main`].
 
 use crate::handshake::{self, Launch};
 use crate::scene::{DEFAULT_SCENE, Scene};

@@ -1,4 +1,4 @@
-//! `coupler explain`: every number derived from a scene (PHYSICS.md, "Parameters and derived
+//! `coupler explain`: every number derived from a scene (docs/physics.md, "Parameters and derived
 //! numbers"), and the time-step limits, before anything runs.
 
 use crate::handshake::{roles, streams};
@@ -53,6 +53,8 @@ pub fn explain(scene: &Scene) -> Value {
         put("tau_p", json!(d.tau_p));
         put("n_particles", json!(d.n_particles));
         put("expected_bed_surface", json!(d.expected_bed_surface));
+        put("e_n", json!(cfg.e_n));
+        put("e_n_in_fluid", json!(d.e_n_in_fluid));
         put("particle_fields", json!(cfg.model.fluid_fields().fields().map(|f| f.name()).collect::<Vec<_>>()));
     } else {
         for k in ["d_p", "Theta", "Ga", "theta_cr", "t_c", "n_particles"] {

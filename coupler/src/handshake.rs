@@ -1,4 +1,4 @@
-//! `coupler run`: the coupler side of the handshake (DESIGN.md, "The handshake"): lock-step,
+//! `coupler run`: the coupler side of the handshake (docs/design.md, "The handshake"): lock-step,
 //! keyed by step number, sequential or parallel, every wait event-based with a timeout,
 //! every stream recorded.
 

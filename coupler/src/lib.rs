@@ -1,5 +1,5 @@
 //! The bedload coupler: scene files, the solver processes and the handshake between them,
-//! MCAP recording and replay, and the analysis of recordings (DESIGN.md).
+//! MCAP recording and replay, and the analysis of recordings (docs/design.md).
 
 pub mod cli;
 pub mod explain;

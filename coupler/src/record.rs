@@ -1,4 +1,4 @@
-//! MCAP recording from its own thread with a bounded queue (DESIGN.md, "Recording and
+//! MCAP recording from its own thread with a bounded queue (docs/design.md, "Recording and
 //! replay"; NOTES traps 12: chunked, field streams uncompressed, `finish()` for the summary).
 //!
 //! Topics are the service names. Control and status are JSON (readable in Foxglove); field

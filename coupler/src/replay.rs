@@ -1,6 +1,6 @@
 //! `coupler replay`: feed a recording's `control` and the peer's streams to a live solver,
 //! compare what it publishes with the recording bit for bit, report the first divergence
-//! (DESIGN.md, "Recording and replay").
+//! (docs/design.md, "Recording and replay").
 
 use crate::handshake::{roles, streams};
 use crate::plane::{Plane, RunError, bit, control_from_json, serve_args};

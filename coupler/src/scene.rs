@@ -1,5 +1,5 @@
 //! The scene file (TOML): types, defaults (written once, here and in the solvers' parameter
-//! types) and the one validation pass (DESIGN.md, "Determinism, checkpoints, errors").
+//! types) and the one validation pass (docs/design.md, "Determinism, checkpoints, errors").
 //!
 //! Sections: `[run]`, `[record]`, `[executables]`, `[coupling]`, `[domain]` (the box, Re_τ and
 //! the driving, which both solvers read: [`Domain`]), and the solvers: the fluid is `[fluid]`
@@ -36,7 +36,7 @@ pub enum SceneError {
     Invalid { origin: String, error: ParamError },
 }
 
-/// Coupling scheme (DESIGN.md, "The handshake").
+/// Coupling scheme (docs/design.md, "The handshake").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scheme {

@@ -1,4 +1,4 @@
-//! The solver processes: spawned, watched, stopped (DESIGN.md, "The handshake": "a peer that
+//! The solver processes: spawned, watched, stopped (docs/design.md, "The handshake": "a peer that
 //! died or hangs ends the run with a clear message naming it").
 
 use schemas::solver::Role;

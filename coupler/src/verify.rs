@@ -1,5 +1,5 @@
 //! `coupler verify`: both solvers' verification suites and the coupling cases of
-//! VALIDATION.md ("Coupling"), as one table of measured vs reference rows.
+//! docs/validation.md ("Coupling"), as one table of measured vs reference rows.
 //!
 //! The coupling cases run real processes (this executable in both roles): a replay of a
 //! recorded DEM run must reproduce it bit for bit, a changed parameter must be caught at the

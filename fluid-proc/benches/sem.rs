@@ -1,6 +1,6 @@
 //! SEM benchmark (not a test): ns per grid point per time step, whole step and per
 //! operator/solve, at N = 5, 7, 9 on two meshes with 1 and 2 threads, each operator's
-//! fraction of its roofline; the Nek5000 anchor case (../shared/anchors/README.md); the
+//! fraction of its roofline; the Nek5000 anchor case (its figures in BENCHMARKS.md); the
 //! paper-size mesh (memory and seconds per step); the error-vs-cost trade.
 //!
 //! Roofline of an operator: max(bytes / triad bandwidth, flops / FMA peak) per unique point,

@@ -1,4 +1,4 @@
-//! BDFk/EXTk coefficients for variable step sizes (PHYSICS.md, "Time": k = 1…3).
+//! BDFk/EXTk coefficients for variable step sizes (docs/physics.md, "Time": k = 1…3).
 //!
 //! BDF: ∂u/∂t(t_{n+1}) ≈ Σ_{j=0..k} c_j u(t_{n+1−j}), the derivative of the Lagrange
 //! interpolant through the k + 1 newest times. EXT: u(t_{n+1}) ≈ Σ_{j=0..k−1} e_j u(t_{n−j}),

@@ -1,4 +1,4 @@
-//! Bed-level 2-D fields for a given bed elevation z_b(x, y) (PHYSICS.md, "Bed statistics"):
+//! Bed-level 2-D fields for a given bed elevation z_b(x, y) (docs/physics.md, "Bed statistics"):
 //! the fluid shear stress τ_xz = ν(∂u/∂z + ∂w/∂x) and the velocities u, w there, by the
 //! element's own polynomial in z (spectral interpolation) on every (x, y) node column.
 

@@ -1,4 +1,4 @@
-//! The verification cases of VALIDATION.md ("Fluid (SEM)"), as functions returning measured
+//! The verification cases of docs/validation.md ("Fluid (SEM)"), as functions returning measured
 //! numbers; `verify` and the tests compare them with the references.
 
 use crate::error::FluidError;

@@ -1,4 +1,4 @@
-//! Turbulent-channel statistics (VALIDATION.md, "turbulent channel, Re_τ = 180"): plane
+//! Turbulent-channel statistics (docs/validation.md, "turbulent channel, Re_τ = 180"): plane
 //! (x–y) and time averages of u, v, w and their second moments at every z node, compared
 //! in wall units with Moser, Kim & Mansour (1999).
 

@@ -1,4 +1,4 @@
-//! Bit-exact checkpoints of the solver state (DESIGN.md, "Determinism, checkpoints"):
+//! Bit-exact checkpoints of the solver state (docs/design.md, "Determinism, checkpoints"):
 //! every f64 of [`State`] is stored as its little-endian bytes, so restore + continue ≡
 //! the uninterrupted run, BDF/EXT history included.
 

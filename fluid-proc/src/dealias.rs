@@ -1,4 +1,4 @@
-//! 3/2 over-integration of the convective term (PHYSICS.md, "Time": optional dealiasing;
+//! 3/2 over-integration of the convective term (docs/physics.md, "Time": optional dealiasing;
 //! Deville, Fischer & Mund 2002, §6.4).
 //!
 //! Per element, u and its element-local gradient are interpolated to M = ⌈3(N+1)/2⌉

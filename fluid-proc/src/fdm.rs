@@ -1,6 +1,6 @@
 //! Fast diagonalisation (Lynch, Rice & Thomas 1964; Deville, Fischer & Mund 2002, §4.2.4):
 //! the exact direct solver of the separable Helmholtz problem `(h1 K + h0 W) u = f` on the
-//! box (PHYSICS.md, "Solvers": the default).
+//! box (docs/physics.md, "Solvers": the default).
 //!
 //! On a tensor-product box the assembled operator is
 //! `h1 (Kx⊗Wy⊗Wz + Wx⊗Ky⊗Wz + Wx⊗Wy⊗Kz) + h0 Wx⊗Wy⊗Wz`. With the 1-D generalised

@@ -1,6 +1,6 @@
 //! Gauss–Lobatto–Legendre (GLL) basis of order N on the reference interval [−1, 1]:
 //! nodes, weights, the collocation derivative matrix and Lagrange interpolation matrices
-//! (PHYSICS.md, "Fluid": GLL nodes of order N = 2…16). Also Gauss–Legendre points for the
+//! (docs/physics.md, "Fluid": GLL nodes of order N = 2…16). Also Gauss–Legendre points for the
 //! 3/2 over-integration of the convective term.
 
 /// Supported polynomial orders.

@@ -1,5 +1,5 @@
 //! bedload's spectral-element fluid solver: the volume-filtered Navier–Stokes equations
-//! (eqs. 42–43 of Guan et al. 2021; PHYSICS.md, "Fluid") on a box periodic in x and y.
+//! (eqs. 42–43 of Guan et al. 2021; docs/physics.md, "Fluid") on a box periodic in x and y.
 //!
 //! Entry points:
 //! - [`params::FluidParams`] (the `[fluid]` scene section, serde, `deny_unknown_fields`) →

@@ -1,5 +1,5 @@
 //! The box mesh: Ex × Ey × Ez hexahedra of GLL order N, periodic in x and y, walls at the
-//! bottom and top of z (PHYSICS.md, "Fluid"; DESIGN.md, "Processes and the coupling grid").
+//! bottom and top of z (docs/physics.md, "Fluid"; docs/design.md, "Processes and the coupling grid").
 //!
 //! Fields live on the unique GLL nodes, stored as the coupling grid stores them (node
 //! `(i, j, k)` at `i + nx (j + ny k)`), so direct stiffness summation is a sum at shared

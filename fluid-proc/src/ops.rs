@@ -1,4 +1,4 @@
-//! Spectral-element operators by sum factorisation on the box mesh (PHYSICS.md, "Fluid").
+//! Spectral-element operators by sum factorisation on the box mesh (docs/physics.md, "Fluid").
 //!
 //! The mesh is a tensor product of 1-D element partitions, so every operator is a sum of
 //! 1-D element operators applied along one axis, times the diagonal GLL mass of the other

@@ -1,7 +1,7 @@
 //! The `[fluid]` section of a scene: the SEM solver's parameters, their defaults, one
 //! validation pass, and the derived numbers (grid size, Δt limit from the CFL number).
 //!
-//! Defaults are the paper's case (Guan et al. 2021, Table 2; PHYSICS.md): Re_τ = 180, the
+//! Defaults are the paper's case (Guan et al. 2021, Table 2; docs/physics.md): Re_τ = 180, the
 //! box 4π × 4π/3 × 1.31, 30 × 30 × 13 elements of order 11, no-slip bed, free-slip top,
 //! BDF3/EXT3, 3/2 dealiasing, constant G = (1, 0, 0), fast diagonalisation.
 

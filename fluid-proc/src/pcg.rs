@@ -1,5 +1,5 @@
 //! Jacobi-preconditioned conjugate gradients on the matrix-free assembled Helmholtz
-//! operator `h1 K + h0 W` (PHYSICS.md, "Solvers": the iterative solver kept for
+//! operator `h1 K + h0 W` (docs/physics.md, "Solvers": the iterative solver kept for
 //! comparison with the fast diagonalisation). Reductions are summed per fixed-size chunk
 //! and then in chunk order, so results do not depend on the thread count.
 

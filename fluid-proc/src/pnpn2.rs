@@ -2,7 +2,7 @@
 //! Nek5000's "PN-PN-2"): velocity on the GLL nodes of order N (continuous), pressure on the
 //! Gauss–Legendre (GL) nodes of order N − 2 ((N − 1)³ per element, discontinuous between
 //! elements), so that the discrete divergence constraint of the volume-filtered equations
-//! (PHYSICS.md, eq. 42: ∇·u = Q = −(1/φ_f) Dφ_f/Dt) holds in weak form, D u = Q̃, to the
+//! (docs/physics.md, eq. 42: ∇·u = Q = −(1/φ_f) Dφ_f/Dt) holds in weak form, D u = Q̃, to the
 //! tolerance of the pressure solve.
 //!
 //! Operators (all tensor products of 1-D element operators on the rectilinear box):

@@ -4,7 +4,7 @@
 //!
 //! Coordinates as everywhere: x streamwise, y spanwise (both periodic), z up; the flow is
 //! `u = (U(z), 0, 0)` above the virtual wall `z_wall`, zero below. Dimensionless as
-//! PHYSICS.md: viscosity 1/Re_τ, wall shear stress τ_w = G·h with h = z_top − z_wall.
+//! docs/physics.md: viscosity 1/Re_τ, wall shear stress τ_w = G·h with h = z_top − z_wall.
 
 use schemas::error::check;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};

@@ -1,5 +1,5 @@
-//! Reference data of the verification cases, embedded from copies of
-//! `/work/shared/reference/data/` (each file keeps its source header).
+//! Reference data of the verification cases, embedded from the copies in `src/reference/`
+//! (each file keeps its source header; docs/validation.md lists them).
 
 use crate::gll::lagrange_at;
 

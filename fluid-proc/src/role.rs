@@ -1,6 +1,6 @@
 //! The fluid side of the coupling: [`FluidRole`] implements
 //! [`CoupledSolver`] for the SEM solver, so the process shell
-//! can drive it over IPC (DESIGN.md, "Processes and the coupling grid").
+//! can drive it over IPC (docs/design.md, "Processes and the coupling grid").
 //!
 //! One-way coupling: `inputs()` is empty, φ_f = 1 and f_pf = 0 at no cost. Two-way:
 //! `inputs()` = {φ, f_pf} and each step uses φ_f = 1 − φ and f_pf (eqs. 42–44). Only the

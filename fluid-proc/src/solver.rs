@@ -2,7 +2,7 @@
 //! condition; below) or the PN–PN−2 splitting (`splitting = pn_pn2`: GL pressure of order
 //! N − 2, incremental pressure correction, D u = Q̃ to the solver tolerance; see
 //! [`crate::pnpn2`] and `FluidSolver::pn_pn2`) for the volume-filtered Navier–Stokes
-//! equations (eqs. 42–43; PHYSICS.md):
+//! equations (eqs. 42–43; docs/physics.md):
 //!
 //!   ∇·u = Q := −(1/φ_f) Dφ_f/Dt,   ∂u/∂t + (u·∇)u = G − ∇p + ν∇²u + f_pf/φ_f.
 //!

@@ -1,4 +1,4 @@
-//! The `fluid-proc verify` suite: the quick verification cases of VALIDATION.md ("Fluid
+//! The `fluid-proc verify` suite: the quick verification cases of docs/validation.md ("Fluid
 //! (SEM)"), each row measured vs reference with its tolerance ([`schemas::verify::Row`]:
 //! a row passes when |measured − reference| ≤ tolerance).
 

@@ -1,4 +1,4 @@
-//! Physics verification against exact solutions and reference data (VALIDATION.md, "Fluid
+//! Physics verification against exact solutions and reference data (docs/validation.md, "Fluid
 //! (SEM)"). Each test prints its table; tolerances are justified where they are set.
 
 use fluid_proc::cases::{self, Flow2d, fitted_slope};

@@ -1,6 +1,6 @@
 //! Throughput benchmark (not a test): particle-steps per second.
 //!
-//! 1. The LAMMPS anchor configuration (`shared/anchors/lammps-dense.in`): fcc lattice at
+//! 1. The LAMMPS anchor configuration (LAMMPS input deck `lammps-dense.in`, BENCHMARKS.md): fcc lattice at
 //!    reduced density 1.3326 (φ ≈ 0.70), d = 1, mass 1, k_n = 2e5, γ_n = 50 (→ e_n = 0.883),
 //!    Δt = 1e-4, random velocities at T = 100, skin 0.1, 100 warm-up + 1000 timed steps;
 //!    normal only (gran/hooke, dampflag 0) and with friction μ = 0.5 (≈ gran/hooke/history).
@@ -11,7 +11,7 @@
 //!
 //! 3. `build`: the neighbour-list build alone on the anchor box (ns per particle).
 //!
-//! Run: `CARGO_TARGET_DIR=/work/target-dem cargo bench -p particle-proc --bench dem -- [n] [anchor|bed|build] [t1|t2]`.
+//! Run: `cargo bench -p particle-proc --bench dem -- [n] [anchor|bed|build] [t1|t2]`.
 
 use particle_proc::bedgen::{Rng, generate};
 use particle_proc::neighbor::NeighborList;

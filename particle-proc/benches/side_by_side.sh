@@ -17,7 +17,7 @@ if [ "${1:-}" = --concurrent ]; then
   shift
 fi
 rounds=${1:-3}
-deck=$(realpath "${2:-../shared/anchors/lammps-dense.in}")
+deck=$(realpath "${2:?usage: side_by_side.sh [--concurrent] [ROUNDS] LAMMPS_DECK}")
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-target}
 cargo bench -p particle-proc --bench dem --no-run 2>&1 | grep -E "^error" -A5 || true
 bin=$(ls -t "$CARGO_TARGET_DIR"/release/deps/dem-* | grep -v '\.d$' | head -1)

@@ -1,10 +1,10 @@
-//! Hydrodynamic closures of PHYSICS.md (eqs. 9–20, 36–39, Table 1), written so that every
+//! Hydrodynamic closures of docs/physics.md (eqs. 9–20, 36–39, Table 1), written so that every
 //! one is finite at Re_p → 0, δ < 0 and Re_r ≥ 100.
 
 use crate::params::DragLaw;
 use std::f64::consts::PI;
 
-/// Clipped non-dimensional gap δ' = max(δ/d_p, 0) (PHYSICS.md: δ < 0 ⇒ δ' = 0).
+/// Clipped non-dimensional gap δ' = max(δ/d_p, 0) (docs/physics.md: δ < 0 ⇒ δ' = 0).
 #[inline]
 pub fn gap(delta: f64, d: f64) -> f64 {
     if delta > 0.0 { delta / d } else { 0.0 }
@@ -27,7 +27,7 @@ pub fn phi_factor(phi: f64) -> f64 {
     (1.0 - 2.0 * p) / (1.0 - p).powi(3)
 }
 
-/// α_D, β_D of eqs. 14–15 (eq. 15 as corrected in PHYSICS.md).
+/// α_D, β_D of eqs. 14–15 (eq. 15 as corrected in docs/physics.md).
 #[inline]
 pub fn zeng_alpha_beta(dp: f64) -> (f64, f64) {
     let a = 0.15 - 0.046 * (1.0 - 0.16 * dp * dp) * (-0.7 * dp).exp();
@@ -36,7 +36,7 @@ pub fn zeng_alpha_beta(dp: f64) -> (f64, f64) {
 }
 
 /// Drag factor f such that F_d = 3π d_p (u − v)/Re_τ · f (eqs. 9, 12–13 in the Re_p → 0-safe
-/// form of PHYSICS.md). `dp` is the clipped gap δ'.
+/// form of docs/physics.md). `dp` is the clipped gap δ'.
 #[inline]
 pub fn drag_factor(law: DragLaw, re: f64, phi: f64, dp: f64) -> f64 {
     match law {
@@ -104,7 +104,7 @@ mod tests {
         // 9/(16(1 + 2δ')) decays like 1/δ', hence 1e-5 at δ' = 1e6).
         let far = drag_factor(DragLaw::D2, 50.0, 0.0, 1e6);
         assert!((far / drag_factor(DragLaw::SchillerNaumann, 50.0, 0.0, 0.0) - 1.0).abs() < 1e-5);
-        // C_L(Re → 0, δ' = 0) = 3.663/0.1173^0.22 = 5.87 (PHYSICS.md).
+        // C_L(Re → 0, δ' = 0) = 3.663/0.1173^0.22 = 5.87 (docs/physics.md).
         assert!((lift_coefficient(0.0, 0.0) - 3.663 / 0.1173f64.powf(0.22)).abs() < 1e-12);
         assert!((lift_coefficient(0.0, 0.0) - 5.87).abs() < 5e-3);
         assert!(lift_coefficient(1e-300, gap(-1.0, 1.0)).is_finite());

@@ -21,7 +21,7 @@
 //! m/(1 + m r²/I)): the viscous branch is the trapezoidal (Crank–Nicolson) update of the
 //! slip, shared among the contacts of a particle, so that it stays stable in a dense bed where
 //! the explicit η_t = η_n damping would exceed 2/Δt. The rolling torque (eq. 41) gets
-//! `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of PHYSICS.md (rolling
+//! `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of docs/physics.md (rolling
 //! friction never reverses ω_Δ within a step). Their instantaneous values for the next
 //! position update are these impulses over Δt.
 //!
@@ -281,7 +281,7 @@ fn slip_coefficient(mu_jn: f64, eta_tau: f64, vt2: f64, c: f64) -> f64 {
 
 /// Eq. 41 as a coefficient q of ω_Δ: the rolling impulse on `i` is `−q ω_Δ`,
 /// `q = min(limit, cap |ω_Δ|) / |ω_Δ|` with `limit` = ϑ_r J_n r_ij and `cap` = I_red (the
-/// regularisation of PHYSICS.md; in force form J_n = |F_n| and `cap` = I_red/Δt, the torque
+/// regularisation of docs/physics.md; in force form J_n = |F_n| and `cap` = I_red/Δt, the torque
 /// that stops ω_Δ within a step); 0 when |ω_Δ|² = `wd2` = 0.
 #[inline(always)]
 fn rolling_coefficient(limit: f64, cap: f64, wd2: f64) -> f64 {

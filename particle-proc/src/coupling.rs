@@ -1,6 +1,6 @@
 //! The fluid side as the particles see it: trilinear interpolation on the coupling grid
 //! (the paper's 8-point rule, section 2.1.1), periodic in x and y, and the bed surface
-//! z_b(x, y) where φ = 0.1 (PHYSICS.md, "δ").
+//! z_b(x, y) where φ = 0.1 (docs/physics.md, "δ").
 
 use schemas::{CouplingGrid, Field, FieldsRef};
 

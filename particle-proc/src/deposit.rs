@@ -4,7 +4,7 @@
 //!
 //! The kernel is separable, so each particle's discrete weights are normalised per axis:
 //! Σ_i g_x,i w_x,i = 1 and likewise for y and z, which makes Σ_nodes G w = 1 to round-off
-//! (PHYSICS.md, "Normalise each particle's discrete weights"). Hence ∫φ = N_p V_p (eq. 4),
+//! (docs/physics.md, "Normalise each particle's discrete weights"). Hence ∫φ = N_p V_p (eq. 4),
 //! Σ f_pf w = −Σ F (eq. 44) and the z-integral of eq. 45 is exactly 1.
 //!
 //! Deposition is a gather over z-planes: each plane sums the particles that touch it in
@@ -236,7 +236,7 @@ impl Depositor {
     }
 }
 
-/// The two-step form (PHYSICS.md, "Cost"): a compact kernel (trilinear hat onto the 8 nodes
+/// The two-step form (docs/physics.md, "Cost"): a compact kernel (trilinear hat onto the 8 nodes
 /// around the particle, normalised like the Gaussian), then the Gaussian applied on the grid
 /// as three 1-D passes. The 1-D filter of a node b is the normalised Gaussian stencil of a
 /// point at b times w_b, so each pass keeps Σ f w exactly: conservative like the direct form,

@@ -3,7 +3,7 @@
 use schemas::ParamError;
 use schemas::solver::SolverError;
 
-/// A run-time failure of a DEM step: the particle index and the quantity (DESIGN.md,
+/// A run-time failure of a DEM step: the particle index and the quantity (docs/design.md,
 /// "Determinism, checkpoints, errors").
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("particle {index}: {quantity} = {value}: {message}")]

@@ -1,7 +1,7 @@
 //! Hydrodynamic forces and torque on one particle (eqs. 8–22, 36–39), each switchable, from the
 //! fluid quantities at its centre.
 //!
-//! Added mass is implicit (PHYSICS.md): the particle's inertia is (β + C_m) V_p and only the
+//! Added mass is implicit (docs/physics.md): the particle's inertia is (β + C_m) V_p and only the
 //! explicit part C_m V_p Du/Dt is a force here; the fluid gets C_m V_p (Du/Dt − dv/dt) with
 //! the actual dv/dt of the step (see `solver`).
 
@@ -35,7 +35,7 @@ pub struct HydroForce {
     /// −C_m V_p dv/dt part of F_am.
     pub feedback: V3,
     pub torque: V3,
-    /// Re_r ≥ 100: Table 1's last row was held (PHYSICS.md note).
+    /// Re_r ≥ 100: Table 1's last row was held (docs/physics.md note).
     pub torque_held: bool,
 }
 

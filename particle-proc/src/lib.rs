@@ -1,5 +1,5 @@
 //! The DEM particle solver of bedload (Guan, Salinas, Zgheib & Balachandar 2021): the
-//! particle model of `PHYSICS.md` (eqs. 1–41, 44–45), independent of IPC and of the fluid
+//! particle model of `docs/physics.md` (eqs. 1–41, 44–45), independent of IPC and of the fluid
 //! solver.
 //!
 //! * [`params`]: the `[particles]` scene section, validation, derived numbers;

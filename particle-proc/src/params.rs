@@ -1,5 +1,5 @@
 //! The `[particles]` section of a scene: serde input structs with documented defaults, one
-//! validation pass into [`Config`], and the derived numbers of PHYSICS.md ("Parameters and
+//! validation pass into [`Config`], and the derived numbers of docs/physics.md ("Parameters and
 //! derived numbers") that `coupler explain` prints.
 //!
 //! Every error is a [`ParamError`] naming the key path (`collision.e_n`), the value and the
@@ -10,7 +10,7 @@ use schemas::{Domain, ParamError};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-/// Physical inputs (PHYSICS.md, "Parameters"). Defaults: case EL3 of Table 2.
+/// Physical inputs (docs/physics.md, "Parameters"). Defaults: case EL3 of Table 2.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsParams {
@@ -136,7 +136,7 @@ pub struct TimeParams {
     pub dt: Option<f64>,
     /// DEM sub-steps per coupling step; 0 = as many as the Δt limit needs (default).
     pub substeps: u32,
-    /// Required t_c/Δt_p (PHYSICS.md: ≥ 10).
+    /// Required t_c/Δt_p (docs/physics.md: ≥ 10).
     pub min_steps_per_contact: f64,
     /// Largest dashpot step η_n Δt_p/m_eff. The dashpot enters the position update
     /// explicitly, and those of a particle's contacts add up in a packing: sedimented beds
@@ -439,7 +439,7 @@ pub struct Config {
     pub threads: usize,
 }
 
-/// Numbers derived from the parameters (PHYSICS.md), for `coupler explain`.
+/// Numbers derived from the parameters (docs/physics.md), for `coupler explain`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Derived {
     /// Ga = Re_τ d_p / √Θ.
@@ -457,6 +457,11 @@ pub struct Derived {
     pub tau_p: f64,
     /// The mean bed surface ⟨z_b⟩ the count gives, N V_p/(L_x L_y SURFACE_PACKING).
     pub expected_bed_surface: f64,
+    /// The restitution a particle pair has in fluid: the dashpot of eq. 32 is set from the
+    /// particle masses (the paper), while the inertia includes the added mass C_m V_p (eq.
+    /// 21), so the damping ratio is ζ √(β/(β + C_m)) ([`restitution_with_inertia`]):
+    /// 0.357 for e_n = 0.3 at β = 1.57. Equal to e_n without added mass.
+    pub e_n_in_fluid: f64,
 }
 
 impl Derived {
@@ -472,6 +477,7 @@ impl Derived {
             ("n_particles", self.n_particles as f64),
             ("tau_p", self.tau_p),
             ("expected_bed_surface", self.expected_bed_surface),
+            ("e_n_in_fluid", self.e_n_in_fluid),
         ]
     }
 }
@@ -488,7 +494,7 @@ pub fn volume(d: f64) -> f64 {
     PI / 6.0 * d * d * d
 }
 
-/// The largest admitted DEM step: t_c/min_steps (PHYSICS.md note on t_c) and the dashpot
+/// The largest admitted DEM step: t_c/min_steps (docs/physics.md note on t_c) and the dashpot
 /// step η_n Δt/m_eff ≤ max_dashpot, both for the smallest particle pair (m_eff = m/2, e_n)
 /// and the smallest particle on a wall (m_eff = m, e_n of the wall).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -526,13 +532,21 @@ impl StepLimit {
     }
 }
 
-/// Exact contact duration of the linear spring–dashpot (PHYSICS.md note on t_c).
+/// The restitution of a linear spring–dashpot pair whose dashpot was set for e (eq. 32) and
+/// whose inertia is `ratio` times the mass it was set with: ζ' = ζ/√ratio,
+/// e' = exp(−π ζ'/√(1 − ζ'²)).
+pub fn restitution_with_inertia(e: f64, ratio: f64) -> f64 {
+    let z = crate::contact::damping_ratio(e) / ratio.sqrt();
+    (-std::f64::consts::PI * z / (1.0 - z * z).sqrt()).exp()
+}
+
+/// Exact contact duration of the linear spring–dashpot (docs/physics.md note on t_c).
 pub fn contact_time(m_eff: f64, k: f64, e: f64) -> f64 {
     let l = e.ln();
     (m_eff * (PI * PI + l * l) / k).sqrt()
 }
 
-/// Critical Shields number (PHYSICS.md; Soulsby–Whitehouse form quoted by the paper).
+/// Critical Shields number (docs/physics.md; Soulsby–Whitehouse form quoted by the paper).
 pub fn theta_cr(ga: f64) -> f64 {
     let a = ga.powf(-0.6);
     0.5 * (0.22 * a + 0.06 * (-17.77 * a).exp())
@@ -697,7 +711,7 @@ impl ParticleParams {
 }
 
 impl Config {
-    /// Derived numbers (PHYSICS.md, "Parameters and derived numbers").
+    /// Derived numbers (docs/physics.md, "Parameters and derived numbers").
     pub fn derived(&self) -> Derived {
         let ga = self.re_tau * self.d_p / self.shields.sqrt();
         let th = theta_cr(ga);
@@ -717,6 +731,7 @@ impl Config {
             tau_p: (self.beta + c_m) * self.d_p * self.d_p * self.re_tau / 18.0,
             expected_bed_surface: self.n_particles as f64 * volume(self.d_p)
                 / (self.bounds.lx * self.bounds.ly * SURFACE_PACKING),
+            e_n_in_fluid: restitution_with_inertia(self.e_n, (self.beta + c_m) / self.beta),
         }
     }
 
@@ -739,6 +754,9 @@ mod tests {
         assert!((d.ga - 14.9).abs() < 0.05, "Ga = {}", d.ga);
         assert!((d.theta_cr - 0.0227).abs() < 5e-5, "theta_cr = {}", d.theta_cr);
         assert!(d.t_c / d.dt >= 10.0 - 1e-12);
+        // the dashpot of the particle masses under the added-mass inertia (β + ½)/β
+        assert!((d.e_n_in_fluid - 0.357).abs() < 5e-4, "e_n in fluid = {}", d.e_n_in_fluid);
+        assert!((restitution_with_inertia(0.3, 1.0) - 0.3).abs() < 1e-14);
     }
 
     #[test]

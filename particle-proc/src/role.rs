@@ -1,4 +1,4 @@
-//! [`ParticleRole`]: the DEM solver as a [`CoupledSolver`] (DESIGN.md, "The handshake").
+//! [`ParticleRole`]: the DEM solver as a [`CoupledSolver`] (docs/design.md, "The handshake").
 //!
 //! Each coupling step: φ is deposited at the current positions (bed surface z_b and, for
 //! F_d1, φ at the particles), the hydrodynamic terms are refreshed with the new fluid fields,

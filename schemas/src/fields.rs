@@ -12,7 +12,7 @@ pub enum Field {
     /// Fluid velocity u (3 components).
     Velocity = 0,
     /// Pressure gradient ∇p of the periodic pressure, *without* the imposed mean gradient G
-    /// (the particle side adds G itself, PHYSICS.md note on eq. 8). Needed only by F_un.
+    /// (the particle side adds G itself, docs/physics.md note on eq. 8). Needed only by F_un.
     PressureGradient = 1,
     /// Vorticity ω = ∇×u (3). Needed only by lift (eq. 16) and hydrodynamic torque (eq. 36).
     Vorticity = 2,

@@ -1,4 +1,4 @@
-//! The coupling grid (DESIGN.md, "Processes and the coupling grid"): the unique GLL nodes of
+//! The coupling grid (docs/design.md, "Processes and the coupling grid"): the unique GLL nodes of
 //! the fluid mesh as a rectilinear grid, periodic in x and y, bounded by walls in z.
 //!
 //! Node `(i, j, k)` has flat index `i + nx (j + ny k)` (x fastest). Its quadrature weight is
@@ -102,7 +102,7 @@ impl CouplingGrid {
 
     /// Per x–y column (index `i + nx j`), the highest z at which `field` (a node field) falls
     /// through `level` going up, linear in z between nodes: the bed surface z_b of a
-    /// volume fraction at φ = 0.1 (PHYSICS.md, "Bed statistics"). `z[0]` where the column
+    /// volume fraction at φ = 0.1 (docs/physics.md, "Bed statistics"). `z[0]` where the column
     /// never reaches `level`, the top where it is still at or above it there.
     pub fn level_crossing(&self, field: &[f64], level: f64) -> Vec<f64> {
         let (plane, nz) = (self.nx() * self.ny(), self.nz());

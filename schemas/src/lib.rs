@@ -2,7 +2,7 @@
 //! the parameter-error type used by every validation pass, the wire messages and the
 //! [`CoupledSolver`](solver::CoupledSolver) contract a solver process implements.
 //!
-//! No physics and no I/O live here (DESIGN.md, "Layout").
+//! No physics and no I/O live here (docs/design.md, "Layout").
 
 pub mod domain;
 pub mod error;

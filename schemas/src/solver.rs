@@ -1,4 +1,4 @@
-//! The contract between a solver core and its process shell (DESIGN.md, "The handshake").
+//! The contract between a solver core and its process shell (docs/design.md, "The handshake").
 //!
 //! The transport drives any [`CoupledSolver`]: it receives the peer's fields, calls
 //! [`advance`](CoupledSolver::advance), lets the solver [`publish`](CoupledSolver::publish)

@@ -1,4 +1,4 @@
-//! The `#[repr(C)]` messages of every stream (DESIGN.md, stream table). Field payloads are
+//! The `#[repr(C)]` messages of every stream (docs/design.md, stream table). Field payloads are
 //! `[f64]` slices laid out as [`NodeFields`](crate::NodeFields) with a [`FieldHeader`].
 
 #[cfg(feature = "ipc")]

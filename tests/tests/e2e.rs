@@ -390,3 +390,87 @@ fn bad_scene_files_give_one_clear_message() {
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("cannot read scene file"), "{}", text(&o));
 }
+
+/// A small two-way SEM + DEM scene (the default scene's box and bed) whose bed is frozen for
+/// the first 10 steps.
+fn frozen_scene(preset: &str) -> String {
+    let base = include_str!("../../scenes/default.toml");
+    let cut = base.find("[run]").unwrap();
+    let fluid = base.find("[fluid]").unwrap();
+    format!(
+        "{}[run]\nsteps = 20\ndt = 1e-4\n[record]\nfields_every = 1\nstate_every = 1\nbed_every = 5\n\n{}",
+        &base[..cut],
+        &base[fluid..]
+    )
+    .replace("preset = \"EL3\"", &format!("preset = \"{preset}\""))
+    .replace("release = 1.0", "release = 1e-3")
+}
+
+#[test]
+fn a_frozen_bed_is_felt_then_released_and_seeds_its_family() {
+    let dir = scratch("frozen");
+    let scene = write(&dir, "el3.toml", &frozen_scene("EL3"));
+    let full = run_ok(&dir, "full", &frozen_scene("EL3"));
+    let samples = |d: &std::path::Path, topic: &str| -> std::collections::BTreeMap<u64, Vec<f64>> {
+        coupler::record::read_all(&d.join("run.mcap"))
+            .unwrap()
+            .into_iter()
+            .filter(|m| m.0 == topic)
+            .map(|m| coupler::record::parse_field_bytes(&m.2).unwrap())
+            .map(|(h, p)| (h.step, p))
+            .collect()
+    };
+    let state = samples(&full, "particle/state");
+    let n = state[&0].len() / 9;
+    let positions = |s: u64| state[&s][..3 * n].to_vec();
+    for s in 1..=10 {
+        assert!(positions(s) == positions(0), "a particle moved at step {s}, before the release at step 10");
+    }
+    assert!(positions(20) != positions(10), "nothing moved after the release");
+    // the fluid feels the frozen bed: φ and the drag of the particles held at rest
+    let fb = samples(&full, "particle/feedback");
+    let m = fb[&5].len() / 4;
+    let f_max = fb[&5][m..2 * m].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(f_max > 0.0 && fb[&5][..m].iter().any(|p| *p > 0.3), "no feedback of the frozen bed: {f_max}");
+    // the release step is checkpointed without checkpoint_every
+    for role in ["fluid", "particle"] {
+        assert!(full.join(format!("checkpoints/{role}-00000010.ckpt")).is_file(), "{role} release checkpoint");
+    }
+    // two legs (--until, then --restart) give the uninterrupted run bit for bit
+    let (s, leg1, leg2) = (scene.to_str().unwrap(), dir.join("leg1"), dir.join("leg2"));
+    let o = run_coupler(&["run", s, "--out", leg1.to_str().unwrap(), "--quiet", "--until", "15"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let ckpt = leg1.join("checkpoints");
+    let o = run_coupler(&[
+        "run",
+        s,
+        "--out",
+        leg2.to_str().unwrap(),
+        "--quiet",
+        "--restart",
+        ckpt.to_str().unwrap(),
+        "--from",
+        "15",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(samples(&leg2, "particle/state")[&20] == state[&20], "legs differ from the uninterrupted run");
+    // a member of the family (no lift) starts from the EL3 release
+    let el3e = write(&dir, "el3e.toml", &frozen_scene("EL3e"));
+    let fam = dir.join("el3e");
+    let (c, f) = (full.join("checkpoints"), fam.to_str().unwrap());
+    let o = run_coupler(&[
+        "run",
+        el3e.to_str().unwrap(),
+        "--out",
+        f,
+        "--quiet",
+        "--restart",
+        c.to_str().unwrap(),
+        "--from",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let fam_state = samples(&fam, "particle/state");
+    assert!(fam_state[&10][..3 * n] == positions(10)[..], "the family member starts from another bed");
+    assert!(fam_state[&20] != state[&20], "the model change is felt");
+}

@@ -1,4 +1,4 @@
-//! The iceoryx2 transport of bedload (DESIGN.md, "Processes", "The handshake").
+//! The iceoryx2 transport of bedload (docs/design.md, "Processes", "The handshake").
 //!
 //! - [`services`]: every service of a run under a per-run prefix, built by one function each
 //!   so that all processes agree on QoS; schema version and scene hash as service attributes.

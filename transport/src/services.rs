@@ -67,7 +67,7 @@ impl RunPrefix {
     }
 }
 
-/// The field-carrying streams (DESIGN.md stream table).
+/// The field-carrying streams (docs/design.md stream table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Stream {
     FluidGrid,

@@ -1,4 +1,4 @@
-//! Event-based waiting with deadlines (DESIGN.md: "Waiting is by iceoryx2 events, never by
+//! Event-based waiting with deadlines (docs/design.md: "Waiting is by iceoryx2 events, never by
 //! spinning"; NOTES traps 5 and 6).
 
 use crate::TransportError;

@@ -1,4 +1,4 @@
-//! VTK XML output for ParaView (DESIGN.md, "Outputs a user expects"): coupling-grid fields as
+//! VTK XML output for ParaView (docs/design.md, "Outputs a user expects"): coupling-grid fields as
 //! rectilinear grids (`.vtr`), particles as point clouds (`.vtp`), one `.pvd` collection per
 //! series so that ParaView sees the time steps. Data are raw little-endian appended arrays
 //! (`header_type="UInt64"`), so files are compact and written in one pass.

@@ -2,7 +2,7 @@
 //!
 //! * Normal impact, particle–particle and particle–wall: the linear spring–dashpot gives the
 //!   restitution e_n and the contact time t_c = √(m_eff(π² + ln² e_n)/k_c) exactly (eq. 32,
-//!   PHYSICS.md note). Contact onset and release are located by linear interpolation of the
+//!   docs/physics.md note). Contact onset and release are located by linear interpolation of the
 //!   overlap between steps.
 //! * Oblique impact on the wall with friction: rigid-body impact theory for a solid sphere
 //!   (Maw, Barber & Fawcett 1976; Walton 1993): with ψ = v_t0/(μ J v_n0), sliding throughout

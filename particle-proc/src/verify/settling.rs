@@ -1,7 +1,7 @@
 //! A sphere settling in fluid at rest (one-way).
 //!
-//! * Terminal Re vs Ga against `data/schiller_naumann_terminal_Re_vs_Ga.csv` (copied from
-//!   `reference/data/settling/`, Schiller & Naumann 1933, root of C_D Re² = 4/3 Ga²) with the
+//! * Terminal Re vs Ga against `data/schiller_naumann_terminal_Re_vs_Ga.csv` (the project's
+//!   reference table, Schiller & Naumann 1933, root of C_D Re² = 4/3 Ga²) with the
 //!   matching drag law; the paper's F_d1 (eq. 9, φ = 0) against the root of its own balance
 //!   f(Re) Re = Ga²/18 found here by bisection.
 //! * The transient with Stokes drag and implicit added mass against the exact
