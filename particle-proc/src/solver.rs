@@ -1795,7 +1795,7 @@ impl Dem {
     /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
     /// The feedback of a frozen bed (`time.release`, paper §2): F_d + F_l + C_m V_p Du/Dt
     /// (eq. 44 less the −C_m V_p dv/dt part, which is 0) of each particle held at rest where
-    /// it is; nothing of the fixed layer ([`Self::hydro_at`]). Nothing moves.
+    /// it is; nothing of the fixed layer (which feels no hydrodynamic force). Nothing moves.
     pub fn frozen_feedback(&self, fluid: &FluidSource<'_>) -> Vec<V3> {
         let n = self.p.len();
         self.pool.install(|| {

@@ -272,6 +272,21 @@ impl Case {
         Ok((a, b, inside))
     }
 
+    /// The run's history at the bed samples: bulk velocity (the fluid's status of that step),
+    /// ⟨τ_xz(z_b)⟩ and ⟨z_b⟩ — the spin-up's approach to a stationary flow.
+    fn history(&self) -> String {
+        let mut s = String::from("step,time,time_after_release,bulk_velocity,bed_shear,mean_z_b\n");
+        let release = self.cfg().release;
+        for b in &self.bed {
+            let k = self.bulk.partition_point(|p| p.0 < b.time - 1e-12);
+            let bulk = self.bulk.get(k).filter(|p| (p.0 - b.time).abs() < 1e-9).map_or(f64::NAN, |p| p.1);
+            let tau = b.fluid.as_ref().map_or(f64::NAN, |f| area_mean(&self.grid, &f[0]));
+            let _ =
+                writeln!(s, "{},{},{},{bulk},{tau},{}", b.step, b.time, b.time - release, area_mean(&self.grid, &b.zb));
+        }
+        s
+    }
+
     fn spin_up(&self) -> Option<SpinUp> {
         let r = self.cfg().release;
         if r < 2.0 {
@@ -321,8 +336,18 @@ impl Case {
             series.push((b.time - release, mq * q_scale));
         }
         std::fs::write(out.join("flux.csv"), csv).map_err(io)?;
+        std::fs::write(out.join("history.csv"), self.history()).map_err(io)?;
 
-        let (t_from, t_to, win) = self.window(w)?;
+        let (t_from, t_to, win) = self.window(w).map_err(|mut e| {
+            let end = self.bed.last().map_or(0.0, |b| b.time);
+            if end < release {
+                e.what += &format!(
+                    "; the run ends at t = {end:.4}, before the release at {release}: its spin-up so far is in {}",
+                    out.join("history.csv").display()
+                );
+            }
+            e
+        })?;
         let q_means: Vec<f64> = win.iter().map(|b| area_mean(g, &b.qx)).collect();
         let (mean_q, q_err) = block_mean(&q_means, BLOCKS);
         let mean_zb = win.iter().map(|b| area_mean(g, &b.zb)).sum::<f64>() / win.len() as f64;
@@ -616,9 +641,19 @@ mod tests {
         assert!(spin.stationary && spin.bulk_drift == 0.0 && spin.bed_shear_drift.abs() < 1e-14);
         // blocks of two samples average the alternation out: no error left
         assert!(s.q_star_stderr < 1e-12 * q_star, "{}", s.q_star_stderr);
-        for f in ["flux.csv", "coarse_graining.csv", "time_averaging.csv", "analysis.json", "q_star_time.svg"] {
+        for f in
+            ["flux.csv", "history.csv", "coarse_graining.csv", "time_averaging.csv", "analysis.json", "q_star_time.svg"]
+        {
             assert!(dir.join("out").join(f).is_file(), "{f}");
         }
+        let history = std::fs::read_to_string(dir.join("out/history.csv")).unwrap();
+        let row: Vec<f64> = history.lines().nth(2).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+        assert!(row[3] == 15.0 && (row[4] - 0.08).abs() < 1e-15 && (row[5] - 0.31).abs() < 1e-15, "{history}");
+        // a spin-up leg alone: no sample after release, and the message says where its history is
+        let c = dir.join("c.mcap");
+        leg(&c, 0..=150, 0.02, 0.08);
+        let e = load_cases(&[c]).unwrap()[0].analyze(Window::default(), &dir.join("c")).unwrap_err().to_string();
+        assert!(e.contains("before the release at 2") && dir.join("c/history.csv").is_file(), "{e}");
         // a window outside the run says where the run is
         let e = cases[0].analyze(Window { from: Some(5.0), to: Some(6.0) }, &dir.join("out")).unwrap_err().to_string();
         assert!(e.contains("holds no bed sample") && e.contains("t = -2.0000–2.0000 after release"), "{e}");
