@@ -156,7 +156,7 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
         eprintln!("note: {n}");
     }
     // Each solver runs on its own pool of `threads` (its section's key).
-    let mut solver = crate::roles::build(&scene, role)?;
+    let mut solver = crate::solvers::build(&scene, role)?;
     match transport::shell::run(args, solver.as_mut(), &text) {
         // Already reported to the coupler through the status stream, which prints it once.
         Err(transport::TransportError::Solver { .. }) => std::process::exit(2),

@@ -4,7 +4,7 @@
 
 use crate::plane::{Plane, RunError, bit, control_json, serve_args, status_json};
 use crate::record::{Entry, RecordStats, Recorder, field_bytes};
-use crate::scene::{Scene, Scheme};
+use crate::scene::{CouplingScheme, Scene};
 use schemas::solver::Role;
 use schemas::wire::{Command, Control, PUBLISH_BED, PUBLISH_STATE, Status, StatusKind};
 use std::collections::BTreeMap;
@@ -115,7 +115,7 @@ pub fn status_topic(role: Role) -> &'static str {
     }
 }
 
-struct Coupling<'a> {
+struct Driver<'a> {
     scene: &'a Scene,
     plane: Plane,
     streams: Vec<FieldSubscriber>,
@@ -181,7 +181,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
     }
 
-    let mut c = Coupling {
+    let mut c = Driver {
         scene,
         plane,
         streams: subs,
@@ -202,7 +202,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             result = Err(RunError::Io(problems.join("; ")));
         }
     }
-    let Coupling { recorder, mut timing, last_status, steps_done, plane, streams: subs, start, .. } = c;
+    let Driver { recorder, mut timing, last_status, steps_done, plane, streams: subs, start, .. } = c;
     drop((plane, subs));
     if let Err(e) = prefix.clean_up() {
         eprintln!("coupler: warning: {e}");
@@ -225,7 +225,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     result.map(|_| summary)
 }
 
-impl Coupling<'_> {
+impl Driver<'_> {
     fn control(&self, command: Command, targets: u32, step: u64, input_step: u64) -> Control {
         let out_step = if command == Command::Advance { step + 1 } else { step };
         Control {
@@ -314,7 +314,7 @@ impl Coupling<'_> {
             let t0 = Instant::now();
             let before = (self.timing.fluid, self.timing.particle, self.timing.recording);
             match self.scene.run.scheme {
-                Scheme::Sequential => {
+                CouplingScheme::Sequential => {
                     if has(Role::Particle) {
                         self.send(self.control(Command::Advance, bit(Role::Particle), step, step))?;
                         self.await_status(bit(Role::Particle), StatusKind::Done, step + 1)?;
@@ -325,7 +325,7 @@ impl Coupling<'_> {
                         self.await_status(bit(Role::Fluid), StatusKind::Done, step + 1)?;
                     }
                 }
-                Scheme::Parallel => {
+                CouplingScheme::Parallel => {
                     self.send(self.control(Command::Advance, all, step, step))?;
                     self.await_status(all, StatusKind::Done, step + 1)?;
                 }
@@ -340,8 +340,8 @@ impl Coupling<'_> {
             let wall = t0.elapsed().as_secs_f64();
             let (fluid, particle) = (self.timing.fluid - before.0, self.timing.particle - before.1);
             let solvers = match self.scene.run.scheme {
-                Scheme::Sequential => fluid + particle,
-                Scheme::Parallel => fluid.max(particle),
+                CouplingScheme::Sequential => fluid + particle,
+                CouplingScheme::Parallel => fluid.max(particle),
             };
             self.timing.coupling += (wall - solvers - (self.timing.recording - before.2)).max(0.0);
             if self.progress && (last_print.elapsed() > Duration::from_secs(1) || step + 1 == steps) {

@@ -9,8 +9,8 @@ pub mod plane;
 pub mod post;
 pub mod record;
 pub mod replay;
-pub mod roles;
 pub mod scene;
+pub mod solvers;
 pub mod supervise;
 pub mod verify;
 

@@ -39,7 +39,7 @@ pub enum SceneError {
 /// Coupling scheme (docs/design.md, "The handshake").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Scheme {
+pub enum CouplingScheme {
     /// Gauss–Seidel: particles advance on fields(n) and publish feedback(n+1); the fluid
     /// advances on feedback(n+1).
     Sequential,
@@ -55,7 +55,7 @@ pub struct RunParams {
     /// Coupling (fluid) time step Δt (default 5e-4).
     pub dt: f64,
     /// Coupling scheme (default sequential).
-    pub scheme: Scheme,
+    pub scheme: CouplingScheme,
     /// Longest wait, in seconds, for any process during a step before the run is stopped
     /// (default 60).
     pub timeout: f64,
@@ -66,7 +66,7 @@ pub struct RunParams {
 
 impl Default for RunParams {
     fn default() -> Self {
-        Self { steps: 100, dt: 5e-4, scheme: Scheme::Sequential, timeout: 60.0, setup_timeout: 600.0 }
+        Self { steps: 100, dt: 5e-4, scheme: CouplingScheme::Sequential, timeout: 60.0, setup_timeout: 600.0 }
     }
 }
 

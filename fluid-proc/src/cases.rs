@@ -5,7 +5,7 @@ use crate::error::FluidError;
 use crate::params::{Domain, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
 use crate::pcg::SolveReport;
 use crate::reference;
-use crate::solver::{Coupling, FluidSolver, Vec3};
+use crate::solver::{FeedbackInput, FluidSolver, Vec3};
 use std::f64::consts::PI;
 
 fn solver(p: FluidParams) -> Result<FluidSolver, FluidError> {
@@ -224,7 +224,7 @@ pub struct DivergenceReport {
     /// max |Q| ([`FluidSolver::divergence_residual`]: nodal for PN–PN, GL-projected for
     /// PN–PN−2).
     pub div_exact: f64,
-    /// The largest step residual ([`crate::StepStats::div_residual`], against the Q of the
+    /// The largest step residual ([`crate::FluidStepStats::div_residual`], against the Q of the
     /// step) over the run, relative to max |Q| at t_end.
     pub div_step: f64,
     /// max |u − u_exact| / max |u_exact| at t_end.
@@ -279,7 +279,7 @@ pub fn divergence_case(
     for _ in 0..steps {
         let t = s.state.t + dt;
         let phi_f = m.sample(|x, _, _| phi(x, t));
-        let st = s.advance(dt, Some(Coupling { phi_f: &phi_f, f_pf: [&zero, &zero, &zero] }))?;
+        let st = s.advance(dt, Some(FeedbackInput { phi_f: &phi_f, f_pf: [&zero, &zero, &zero] }))?;
         div_step = f64::max(div_step, st.div_residual);
         pressure.iterations = pressure.iterations.max(st.pressure.iterations);
         pressure.residual = pressure.residual.max(st.pressure.residual);

@@ -5,7 +5,7 @@
 //! - [`params::FluidParams`] (the `[fluid]` scene section, serde, `deny_unknown_fields`) →
 //!   [`FluidParams::validate`] → [`FluidConfig`] (+ [`FluidConfig::derived`],
 //!   [`FluidConfig::dt_limit`]);
-//! - [`FluidSolver::new`] / [`FluidSolver::advance`] (one step, optional [`Coupling`]
+//! - [`FluidSolver::new`] / [`FluidSolver::advance`] (one step, optional [`FeedbackInput`]
 //!   φ_f, f_pf) / [`FluidSolver::coupling_grid`] / outputs (`pressure_gradient`,
 //!   `vorticity`, `material_acceleration`, `bed_fields`) / `checkpoint`, `restore`;
 //! - [`role::FluidRole`]: the [`schemas::solver::CoupledSolver`] implementation;
@@ -38,4 +38,4 @@ pub mod verify;
 
 pub use error::FluidError;
 pub use params::{FluidConfig, FluidParams};
-pub use solver::{Coupling, FluidSolver, StepStats};
+pub use solver::{FeedbackInput, FluidSolver, FluidStepStats};

@@ -154,7 +154,7 @@ fn mass_without(d: usize) -> [bool; 3] {
 }
 
 /// One z plane of a fused operator (see [`Ops::fused`]).
-struct Plane<'a, 'b> {
+struct PlaneTask<'a, 'b> {
     ops: &'a Ops,
     terms: &'b [Term<'a>],
     k: usize,
@@ -164,12 +164,12 @@ struct Plane<'a, 'b> {
 /// Rows of an x term computed together (independent FMA chains sharing the matrix loads).
 const X_ROWS: usize = 4;
 
-impl Kernel for Plane<'_, '_> {
+impl Kernel for PlaneTask<'_, '_> {
     type Out = ();
 
     #[inline(always)]
     fn run<A: Arith>(self) {
-        let Plane { ops, terms, k, out } = self;
+        let PlaneTask { ops, terms, k, out } = self;
         let [nx, ny, _] = ops.mesh.dims();
         let w = &ops.mesh.axes;
         let row_c = |t: &Term<'_>, j: usize| {
@@ -387,7 +387,7 @@ impl Ops {
         debug_assert!(terms.iter().all(|t| t.f.len() == out.len()) && out.len() == self.n());
         out.par_chunks_mut(nx * ny)
             .enumerate()
-            .for_each(|(k, plane)| simd::run(Plane { ops: self, terms, k, out: plane }));
+            .for_each(|(k, plane)| simd::run(PlaneTask { ops: self, terms, k, out: plane }));
     }
 
     /// Multiply by the 3-D mass, leaving out axis `skip` (or none).

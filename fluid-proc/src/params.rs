@@ -172,7 +172,7 @@ pub struct FluidConfig {
 
 /// Numbers derived from a configuration (for `explain` and scene checks).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Derived {
+pub struct MeshNumbers {
     /// Unique GLL nodes (the coupling grid): (Ex N) (Ey N) (Ez N + 1).
     pub grid_points: usize,
     /// Points counted per element, E (N+1)³ (Nek5000's count).
@@ -259,12 +259,12 @@ impl FluidConfig {
         BoxMesh::new(p.order, p.domain.lx, p.domain.ly, p.ex, p.ey, self.z_bounds.clone())
     }
 
-    pub fn derived(&self) -> Derived {
+    pub fn derived(&self) -> MeshNumbers {
         let p = &self.params;
         let n = p.order;
         let mesh = self.mesh();
         let min_spacing = std::array::from_fn(|d| mesh.axes[d].spacing.iter().copied().fold(f64::INFINITY, f64::min));
-        Derived {
+        MeshNumbers {
             grid_points: (p.ex * n) * (p.ey * n) * (p.ez * n + 1),
             element_points: p.ex * p.ey * p.ez * (n + 1).pow(3),
             min_spacing,

@@ -30,11 +30,9 @@ use crate::fdm::Fdm;
 use crate::gll::{Gll, derivative_matrix, gauss_legendre, interpolation_matrix};
 use crate::mesh::{Axis, BoxMesh};
 use crate::pcg::{self, SolveReport};
+use crate::solver::Vec3;
 use faer::Mat;
 use rayon::prelude::*;
-
-/// Three velocity components at the GLL nodes.
-pub type Vec3 = [Vec<f64>; 3];
 
 /// A sparse 1-D operator from the nodes of one axis to another node set of that axis
 /// (compressed rows, exact zeros dropped).

@@ -8,7 +8,7 @@
 
 use crate::error::FluidError;
 use crate::params::FluidConfig;
-use crate::solver::{Coupling, FluidSolver};
+use crate::solver::{FeedbackInput, FluidSolver};
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
 
@@ -160,7 +160,7 @@ impl CoupledSolver for FluidRole {
             self.phi_f.clear();
             self.phi_f.extend(phi.iter().map(|p| 1.0 - p));
             let f = |c| input.component(Field::FeedbackForce, c).expect("mask checked");
-            let c = Coupling { phi_f: &self.phi_f, f_pf: [f(0), f(1), f(2)] };
+            let c = FeedbackInput { phi_f: &self.phi_f, f_pf: [f(0), f(1), f(2)] };
             self.solver.advance(dt, Some(c))
         } else {
             self.solver.advance(dt, None)

@@ -39,14 +39,14 @@ pub type Vec3 = [Vec<f64>; 3];
 
 /// The two-way coupling input of one step, at the nodes: φ_f = 1 − φ and f_pf (eq. 44).
 #[derive(Debug, Clone, Copy)]
-pub struct Coupling<'a> {
+pub struct FeedbackInput<'a> {
     pub phi_f: &'a [f64],
     pub f_pf: [&'a [f64]; 3],
 }
 
 /// Diagnostics of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct StepStats {
+pub struct FluidStepStats {
     /// CFL number of the step (of the explicit convection velocity u^n).
     pub cfl: f64,
     /// The eq. 42 residual (Q = 0 for one-way): PN–PN, max |∇·u^{n+1} − Q^{n+1}| over the
@@ -104,7 +104,7 @@ pub struct FluidSolver {
     pub state: State,
     /// Cached Stokes response to a unit G_x (constant flow rate), keyed by c_0.
     flow_green: Option<(f64, Vec<f64>)>,
-    pub last: StepStats,
+    pub last: FluidStepStats,
 }
 
 impl std::fmt::Debug for FluidSolver {
@@ -190,7 +190,7 @@ impl FluidSolver {
             pool,
             state,
             flow_green: None,
-            last: StepStats::default(),
+            last: FluidStepStats::default(),
         };
         s.state.p = s.install(|| s.instantaneous_pressure());
         Ok(s)
@@ -342,7 +342,7 @@ impl FluidSolver {
         }
     }
 
-    fn check_coupling(&self, c: &Coupling<'_>) -> Result<(), FluidError> {
+    fn check_coupling(&self, c: &FeedbackInput<'_>) -> Result<(), FluidError> {
         let n = self.n();
         let step = self.state.step + 1;
         for (field, a) in [("phi_f", c.phi_f), ("f_pf[0]", c.f_pf[0]), ("f_pf[1]", c.f_pf[1]), ("f_pf[2]", c.f_pf[2])] {
@@ -370,7 +370,7 @@ impl FluidSolver {
     }
 
     /// Take one step of size `dt`; `coupling` = None is one-way (φ_f = 1, f_pf = 0).
-    pub fn advance(&mut self, dt: f64, coupling: Option<Coupling<'_>>) -> Result<StepStats, FluidError> {
+    pub fn advance(&mut self, dt: f64, coupling: Option<FeedbackInput<'_>>) -> Result<FluidStepStats, FluidError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(FluidError::TimeStep(dt));
         }
@@ -388,7 +388,7 @@ impl FluidSolver {
         Ok(stats)
     }
 
-    fn step_inner(&mut self, dt: f64, coupling: Option<Coupling<'_>>) -> Result<StepStats, FluidError> {
+    fn step_inner(&mut self, dt: f64, coupling: Option<FeedbackInput<'_>>) -> Result<FluidStepStats, FluidError> {
         let n = self.n();
         let nu = self.cfg.nu;
         let kmax = self.cfg.params.bdf_order;
@@ -528,7 +528,7 @@ impl FluidSolver {
             });
         }
         let div_residual = self.divergence_residual(q.as_deref());
-        Ok(StepStats {
+        Ok(FluidStepStats {
             cfl: 0.0,
             div_residual,
             kinetic_energy: self.kinetic_energy(),
@@ -709,7 +709,7 @@ impl FluidSolver {
     }
 
     /// The divergence residual of eq. 42 for Q at the GLL nodes (None: Q = 0), as in
-    /// [`StepStats::div_residual`]: max |∇·u − Q| at the nodes (PN–PN), or max |(D u − Q̃)_i|
+    /// [`FluidStepStats::div_residual`]: max |∇·u − Q| at the nodes (PN–PN), or max |(D u − Q̃)_i|
     /// / w_i at the GL nodes (PN–PN−2).
     pub fn divergence_residual(&self, q: Option<&[f64]>) -> f64 {
         if let Some(pn2) = &self.pn2 {

@@ -52,7 +52,7 @@ pub fn input_stream(role: Role) -> Stream {
     output_stream(peer(role))
 }
 
-struct Shell<'a> {
+struct Session<'a> {
     solver: &'a mut dyn CoupledSolver,
     endpoint: Endpoint,
     waiter: Waiter,
@@ -97,7 +97,7 @@ pub fn serve(
     let status = MessagePublisher::new(endpoint.status_service(role)?, format!("status/{role}"))?;
     let wake_coupler = Waker::new(&endpoint, Wake::Coupler)?;
     let wake_peer = if opts.with_peer { Some(Waker::new(&endpoint, Wake::Solver(peer(role)))?) } else { None };
-    let mut shell = Shell {
+    let mut session = Session {
         solver,
         endpoint,
         waiter,
@@ -114,11 +114,11 @@ pub fn serve(
         state: None,
         bed: None,
     };
-    shell.report(StatusKind::Ready, 0, 0.0, Diagnostics::default())?;
-    shell.run(on_checkpoint)
+    session.report(StatusKind::Ready, 0, 0.0, Diagnostics::default())?;
+    session.run(on_checkpoint)
 }
 
-impl Shell<'_> {
+impl Session<'_> {
     fn check_alive(&self) -> Result<(), TransportError> {
         if !self.endpoint.alive() {
             return Err(TransportError::Interrupted);

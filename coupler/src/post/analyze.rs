@@ -287,6 +287,35 @@ impl Case {
         s
     }
 
+    /// The bulk velocity and the bed shear ⟨τ_xz(z_b)⟩ over time, each relative to its last
+    /// value, so that a drift shows on one axis.
+    fn history_chart(&self) -> Chart {
+        let release = self.cfg().release;
+        let shear: Vec<(f64, f64)> = self
+            .bed
+            .iter()
+            .filter_map(|b| Some((b.time - release, area_mean(&self.grid, &b.fluid.as_ref()?[0]))))
+            .collect();
+        let bulk: Vec<(f64, f64)> = self.bulk.iter().map(|p| (p.0 - release, p.1)).collect();
+        let rel = |s: &[(f64, f64)]| -> Vec<(f64, f64)> {
+            let last = s.last().map_or(1.0, |p| p.1);
+            s.iter().map(|p| (p.0, p.1 / last)).collect()
+        };
+        Chart {
+            title: format!("{}: spin-up and run (relative to the last value)", self.name),
+            x_label: "t after release (H/u_τ)".into(),
+            y_label: "value / last value".into(),
+            log_x: false,
+            log_y: false,
+            series: vec![
+                Series { label: "bulk velocity".into(), points: rel(&bulk), line: true, color: "#1f77b4" },
+                Series {
+                    label: "bed shear ⟨τ_xz(z_b)⟩".into(), points: rel(&shear), line: true, color: "#d62728"
+                },
+            ],
+        }
+    }
+
     fn spin_up(&self) -> Option<SpinUp> {
         let r = self.cfg().release;
         if r < 2.0 {
@@ -337,6 +366,7 @@ impl Case {
         }
         std::fs::write(out.join("flux.csv"), csv).map_err(io)?;
         std::fs::write(out.join("history.csv"), self.history()).map_err(io)?;
+        std::fs::write(out.join("history.svg"), self.history_chart().to_svg()).map_err(io)?;
 
         let (t_from, t_to, win) = self.window(w).map_err(|mut e| {
             let end = self.bed.last().map_or(0.0, |b| b.time);
