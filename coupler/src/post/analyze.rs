@@ -13,6 +13,7 @@
 //! and w_bed about 0 (Figs. 7–9). [`super::summary`] puts the cases together (Fig. 3,
 //! Table 4).
 
+use super::png::Panel;
 use super::stats::{FitScatter, area_mean, block_mean, coarse_grain, fit_scatter, mpm, rms_about, wong_parker};
 use super::svg::{Chart, Series};
 use crate::record::{parse_field_bytes, read_all, read_metadata};
@@ -402,6 +403,15 @@ impl Case {
         }
         let (scatter_node, grained, averaged) = self.scatter(&win, theta_cr, q_scale, with_fluid);
         write_scatter(out, &grained, &averaged).map_err(io)?;
+        // Fig. 6: the bed coloured by elevation, u_bed and w_bed at the window's last instant
+        let last = win[win.len() - 1];
+        let (nx, ny) = (g.nx(), g.ny());
+        let mut panels = vec![Panel { values: &last.zb, nx, ny }];
+        if let Some([_, u, w]) = &last.fluid {
+            panels.extend([Panel { values: u, nx, ny }, Panel { values: w, nx, ny }]);
+        }
+        let scale = (600 / (nx * panels.len())).clamp(1, 8);
+        std::fs::write(out.join("bed_snapshot.png"), super::png::panels(&panels, scale)).map_err(io)?;
         let stats = CaseStats {
             case: self.name.clone(),
             recordings: self.recordings.iter().map(|p| p.display().to_string()).collect(),
