@@ -257,7 +257,10 @@ impl Driver<'_> {
                     Role::Fluid => self.timing.fluid += s.solve_seconds,
                     Role::Particle => self.timing.particle += s.solve_seconds,
                 }
-                self.last_status.insert(role.name().to_string(), s.diagnostics.to_vec());
+                // the diagnostics of an advance (init and checkpoint statuses carry none)
+                if s.diagnostics.iter().any(|d| *d != 0.0) {
+                    self.last_status.insert(role.name().to_string(), s.diagnostics.to_vec());
+                }
             }
         }
         Ok(())

@@ -95,11 +95,16 @@ pub fn domain_keys(table: &mut Table) -> Result<Vec<String>, ParamError> {
     }
     // Where each domain entry came from: the [domain] table itself, or an old key.
     let mut from: Vec<(String, String)> = Vec::new();
+    let old_layout = !table.contains_key("domain");
     let mut domain = match table.remove("domain") {
         Some(Value::Table(d)) => d,
         Some(other) => return Err(ParamError::new("domain", other, "a table")),
         None => Table::new(),
     };
+    // An older file's sections each ran on their own defaults where they wrote nothing: those
+    // count as written, so that a value one section set and another left at its default is
+    // the disagreement it was (e.g. `fluid.re_tau = 395` under a DEM at Re_τ = 180).
+    let implied = if old_layout { implied_defaults(table) } else { Vec::new() };
     from.extend(domain.keys().map(|k| (k.clone(), format!("domain.{k}"))));
     for &(path, key, how) in MOVED {
         let Some(v) = section(table, path).and_then(|s| s.remove(key)) else { continue };
@@ -123,13 +128,75 @@ pub fn domain_keys(table: &mut Table) -> Result<Vec<String>, ParamError> {
         }
         notes.push(format!("`{old}` moved to [domain]"));
     }
-    if !notes.is_empty() {
+    for (key, entry, value) in implied {
+        match domain.get(entry) {
+            Some(have) if !same(have, &value) => {
+                let (_, src) = from.iter().find(|(e, _)| e == entry).expect("recorded");
+                return Err(ParamError::new(
+                    key,
+                    format!("{value} (its default: the key is absent)"),
+                    format!("equal to `{src}` = {have}: both set domain.{entry}; write it once, in [domain]"),
+                ));
+            }
+            Some(_) => {}
+            None => {
+                domain.insert(entry.into(), value);
+                from.push((entry.into(), format!("{key} (default)")));
+            }
+        }
+    }
+    if old_layout && !notes.is_empty() {
         pin_particle_count(table, &domain, &mut notes);
     }
     if !domain.is_empty() || !notes.is_empty() {
         table.insert("domain".into(), Value::Table(domain));
     }
     Ok(notes)
+}
+
+/// The old defaults of the domain keys a present solver section did not write: (old key,
+/// domain entry, value). The paper's box, Re_τ = 180 and G = (1, 0, 0) for `[fluid]` and
+/// `[particles]`, 1 × 1 × 1 for `[prescribed_flow]`. Called before the keys move.
+fn implied_defaults(table: &Table) -> Vec<(String, &'static str, Value)> {
+    use std::f64::consts::PI;
+    let g = |x: f64| gradient(Value::Array(vec![Value::Float(x), Value::Float(0.0), Value::Float(0.0)]));
+    let (lx, ly, lz) = (Value::Float(4.0 * PI), Value::Float(4.0 * PI / 3.0), Value::Float(1.31));
+    let one = Value::Float(1.0);
+    // (solver section, table of the key, key, domain entry, old default)
+    let rows: [(&str, &str, &str, &'static str, Value); 13] = [
+        ("fluid", "fluid", "re_tau", "re_tau", Value::Float(180.0)),
+        ("fluid", "fluid", "lx", "lx", lx.clone()),
+        ("fluid", "fluid", "ly", "ly", ly.clone()),
+        ("fluid", "fluid", "z1", "lz", lz.clone()),
+        ("fluid", "fluid", "forcing", "forcing", g(1.0)),
+        ("particles", "particles.physics", "re_tau", "re_tau", Value::Float(180.0)),
+        ("particles", "particles.physics", "g", "forcing", g(1.0)),
+        ("particles", "particles.bed", "lx", "lx", lx),
+        ("particles", "particles.bed", "ly", "ly", ly),
+        ("particles", "particles.bed", "lz", "lz", lz),
+        ("prescribed_flow", "prescribed_flow", "re_tau", "re_tau", Value::Float(180.0)),
+        ("prescribed_flow", "prescribed_flow", "g", "forcing", g(1.0)),
+        ("prescribed_flow", "prescribed_flow", "lengths", "lx", one),
+    ];
+    let mut out = Vec::new();
+    for (solver, path, key, entry, value) in rows {
+        let written = section_of(table, path).is_some_and(|t| t.contains_key(key));
+        if section_of(table, solver).is_none() || written {
+            continue;
+        }
+        if key == "lengths" {
+            for e in ["lx", "ly", "lz"] {
+                out.push((format!("{path}.lengths"), e, Value::Float(1.0)));
+            }
+        } else {
+            out.push((format!("{path}.{key}"), entry, value));
+        }
+    }
+    out
+}
+
+fn section_of<'a>(table: &'a Table, path: &str) -> Option<&'a Table> {
+    path.split('.').try_fold(table, |t, k| t.get(k)?.as_table())
 }
 
 /// An older file's `bed.depth` gave the count at a bulk packing of 0.6 (now the wanted mean
@@ -197,6 +264,19 @@ mod tests {
         assert_eq!(t["domain"]["ly"].as_float(), Some(0.5));
         assert_eq!(t["domain"]["forcing"]["g"][0].as_float(), Some(2.0));
         assert!(migrate("[prescribed_flow]\nlengths = [1.0, 0.5]\n").is_err());
+    }
+
+    #[test]
+    fn a_key_left_at_its_default_in_one_section_counts() {
+        // the old DEM ran at its default Re_τ = 180 under a fluid at 395: refused
+        let e = migrate("[fluid]\nre_tau = 395.0\n[particles.bed]\ndepth = 0.1\n").unwrap_err();
+        assert!(e.key == "particles.physics.re_tau" && e.allowed.contains("`fluid.re_tau` = 395"), "{e}");
+        // the old prescribed box was 1 × 1 × 1 by default: kept
+        let (t, _) = migrate("[prescribed_flow]\nre_tau = 180.0\n[external_particles]\n").unwrap();
+        assert_eq!((t["domain"]["lx"].as_float(), t["domain"]["lz"].as_float()), (Some(1.0), Some(1.0)));
+        // a file with [domain] and one old key left is not pinned
+        let (t, notes) = migrate("[domain]\nlx = 1.0\n[fluid]\nz0 = 0.0\n[particles.bed]\ndepth = 0.1\n").unwrap();
+        assert!(t["particles"]["bed"].get("n_particles").is_none() && notes.len() == 1, "{notes:?}");
     }
 
     #[test]

@@ -305,13 +305,29 @@ impl Scene {
         if let (Some(p), Some(cfg)) = (self.particles.as_mut(), dem.as_mut()) {
             p.model.coupling = mode;
             cfg.model.coupling = mode;
+            // explicit sub-steps must fit the DEM step limit now, not at the release
+            if cfg.substeps > 0 {
+                let (h, limit) = (self.run.dt / cfg.substeps as f64, cfg.derived().dt_limit);
+                if h > limit * (1.0 + 1e-12) {
+                    return Err(ParamError::new(
+                        "particles.time.substeps",
+                        cfg.substeps,
+                        format!(
+                            "at least {} for run.dt = {} (DEM step limit {limit:.6e})",
+                            (self.run.dt / limit).ceil(),
+                            self.run.dt
+                        ),
+                    ));
+                }
+            }
         }
         self.dem = dem;
         Ok(self)
     }
 
-    /// The step at whose end the frozen bed is released (`particles.time.release` > 0): the
-    /// first step whose start time t = n Δt reaches it.
+    /// The first step the bed runs released (`particles.time.release` > 0): the first n whose
+    /// start time n Δt reaches the release. The coupler checkpoints at its start, the last
+    /// frozen state, from which a family of cases starts.
     pub fn release_step(&self) -> Option<u64> {
         let r = self.dem()?.release;
         (r > 0.0).then(|| (r / self.run.dt * (1.0 - 1e-12)).ceil() as u64)

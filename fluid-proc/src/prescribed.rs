@@ -37,7 +37,7 @@ pub struct PrescribedParams {
     pub domain: Domain,
     /// Height of the virtual wall below which the fluid is at rest (default 0).
     pub z_wall: f64,
-    /// FeedbackInput-grid nodes (nx, ny, nz) (default 32 × 16 × 33).
+    /// Coupling-grid nodes (nx, ny, nz) (default 32 × 16 × 33).
     pub nodes: [usize; 3],
 }
 

@@ -1791,8 +1791,6 @@ impl Dem {
         })
     }
 
-    /// The feedback impulse per particle since the last call, divided by `dt`: the mean
-    /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
     /// The feedback of a frozen bed (`time.release`, paper §2): F_d + F_l + C_m V_p Du/Dt
     /// (eq. 44 less the −C_m V_p dv/dt part, which is 0) of each particle held at rest where
     /// it is; nothing of the fixed layer (which feels no hydrodynamic force). Nothing moves.
@@ -1807,6 +1805,8 @@ impl Dem {
         })
     }
 
+    /// The feedback impulse per particle since the last call, divided by `dt`: the mean
+    /// F_d + F_l + F_am over the interval (eq. 44 before the minus sign and the kernel).
     pub fn take_feedback(&mut self, dt: f64) -> Vec<V3> {
         self.hstate.iter_mut().map(|d| scale(std::mem::take(&mut d.fb_impulse), 1.0 / dt)).collect()
     }

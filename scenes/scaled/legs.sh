@@ -17,12 +17,27 @@ mkdir -p "$runs"
 last=$(ls -d "$runs/$case"-leg* 2>/dev/null | sed 's/.*-leg//' | sort -n | tail -1 || true)
 next=$(( ${last:-0} + 1 ))
 out=$runs/$case-leg$next
-src=${FROM:-${last:+$runs/$case-leg$last}}
-if [ -n "$src" ]; then
-  # the newest step with a checkpoint of both roles
-  step=${STEP:-$(ls "$src/checkpoints" | sed -n 's/^fluid-0*\([0-9][0-9]*\)\.ckpt$/\1/p' | sort -n |
-    while read -r s; do [ -f "$src/checkpoints/particle-$(printf %08d "$s").ckpt" ] && echo "$s"; done | tail -1)}
-  [ -n "$step" ] || { echo "no checkpoint in $src/checkpoints" >&2; exit 1; }
+end=$(sed -n 's/^steps = \([0-9]*\)/\1/p' "$scene" | head -1)
+# the newest step with a checkpoint of both roles in DIR
+newest() {
+  ls "$1/checkpoints" 2>/dev/null | sed -n 's/^fluid-0*\([0-9][0-9]*\)\.ckpt$/\1/p' | sort -n |
+    while read -r s; do if [ -f "$1/checkpoints/particle-$(printf %08d "$s").ckpt" ]; then echo "$s"; fi; done | tail -1
+}
+if [ -n "${FROM:-}" ]; then
+  # a family member: from the release checkpoint of another case's leg
+  src=$FROM
+  step=${STEP:?with FROM, give STEP: the release step of the case FROM belongs to}
+elif [ -n "$last" ]; then
+  # the newest checkpoint of any earlier leg (a leg that died before its first keeps none)
+  src= step=
+  for k in $(seq "$last" -1 1); do
+    s=$(newest "$runs/$case-leg$k")
+    if [ -n "$s" ]; then src=$runs/$case-leg$k step=$s; break; fi
+  done
+  [ -n "$step" ] || { echo "no checkpoint in any leg of $case under $runs" >&2; exit 1; }
+fi
+if [ -n "${step:-}" ]; then
+  [ "$step" -lt "$end" ] || { echo "$case is done: step $step of run.steps = $end" >&2; exit 0; }
   echo "leg $next of $case: from step $step of $src, $leg steps, into $out"
   exec "$coupler" run "$scene" --out "$out" --restart "$src/checkpoints" --from "$step" --until $((step + leg))
 fi

@@ -99,7 +99,9 @@ pub fn load_cases(paths: &[PathBuf]) -> Result<Vec<Case>, AnalyzeError> {
         for (topic, _, data) in &messages {
             if topic == "status/fluid" {
                 let Ok(s) = serde_json::from_slice::<serde_json::Value>(data) else { continue };
-                if s["kind"] == "done" && s["step"].as_u64().is_some_and(|k| k > 0) {
+                // an advance's status (init and checkpoint statuses carry no diagnostics)
+                let advance = s["diagnostics"].as_array().is_some_and(|d| d.iter().any(|v| v.as_f64() != Some(0.0)));
+                if s["kind"] == "done" && advance {
                     let (step, u) = (s["step"].as_u64().unwrap(), s["diagnostics"][3].as_f64());
                     if let Some(u) = u {
                         bulk.push((step as f64 * scene.run.dt, u));
@@ -152,8 +154,9 @@ pub fn load_cases(paths: &[PathBuf]) -> Result<Vec<Case>, AnalyzeError> {
     }
     let mut out: Vec<Case> = cases.into_iter().map(|(_, c)| c).collect();
     for c in &mut out {
-        // legs joined by step; a step recorded twice (overlapping legs) counts once
-        c.bed.sort_by_key(|b| b.step);
+        // legs joined by step; a step recorded twice (overlapping legs) counts once, the
+        // sample with the fluid's bed statistics first (a leg cut short may lack them)
+        c.bed.sort_by_key(|b| (b.step, b.fluid.is_none()));
         c.bed.dedup_by_key(|b| b.step);
         c.bulk.sort_by(|a, b| a.0.total_cmp(&b.0));
         c.bulk.dedup_by(|a, b| a.0 == b.0);
@@ -490,8 +493,8 @@ impl Case {
         };
         let fields_of = |b: &BedSample| -> [Vec<f64>; 4] {
             match &b.fluid {
-                Some([t, u, w]) => [b.qx.clone(), t.clone(), u.clone(), w.clone()],
-                None => [b.qx.clone(), vec![], vec![], vec![]],
+                Some([t, u, w]) if with_fluid => [b.qx.clone(), t.clone(), u.clone(), w.clone()],
+                _ => [b.qx.clone(), vec![], vec![], vec![]],
             }
         };
         let raw: Vec<[Vec<f64>; 4]> = win.iter().map(|b| fields_of(b)).collect();
