@@ -176,7 +176,7 @@ pub fn load_cases(paths: &[PathBuf]) -> Result<Vec<Case>, AnalyzeError> {
 
 /// The spin-up's stationarity (paper §2; docs/physics.md): the relative change of the bulk
 /// velocity and of the bed shear stress ⟨τ_xz(z_b)⟩ between the two time units before release.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct SpinUp {
     pub frozen_time: f64,
     pub bulk_velocity: f64,
@@ -188,14 +188,14 @@ pub struct SpinUp {
 }
 
 /// Eq. 47 and its relatives at one averaging (Figs. 7d, 8, 9).
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Scatter {
     pub q: Option<FitScatter>,
     pub u_bed: Option<FitScatter>,
     pub w_bed: f64,
 }
 
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct CaseStats {
     pub case: String,
     pub recordings: Vec<String>,

@@ -69,7 +69,7 @@ pub fn power_law_fit(pairs: &[(f64, f64)]) -> Option<(f64, f64)> {
 /// Eq. 47 (docs/physics.md note: squared residuals): the RMS of y − a x^b over the pairs
 /// with x > 0, the power law fitted in log space to the same pairs; also the share of pairs
 /// with x ≤ 0 (sub-critical points, which a log-log fit cannot hold). `None` without a fit.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FitScatter {
     pub sigma: f64,
     pub a: f64,

@@ -12,11 +12,17 @@ use std::path::{Path, PathBuf};
 const MPM_DATA: &str = include_str!("../../data/Meyer-Peter_Muller_1948_data.csv");
 
 /// The paper's comparisons of the EL3 family (§3.2, Table 4): (case, against, the paper's
-/// relative change of ⟨q_x⟩ in %, or `None` where it says only "little change").
-pub const TABLE4: [(&str, &str, Option<f64>); 6] = [
-    ("EL3e", "EL3", Some(-40.0)),
+/// relative change of ⟨q_x⟩ in %, or `None` where it says only "little change"). First each
+/// case against EL3 — stated for EL3e, EL3b, EL3c; implied for EL3a (1.21 × 0.60), EL3f
+/// (0.57 × EL3c ≈ EL3) and EL3d (1.15 × 0.57) by chaining the paper's pairwise changes —
+/// then the pairs the paper states.
+pub const TABLE4: [(&str, &str, Option<f64>); 9] = [
+    ("EL3a", "EL3", Some(-27.0)),
     ("EL3b", "EL3", Some(-68.0)),
     ("EL3c", "EL3", None),
+    ("EL3d", "EL3", Some(-34.0)),
+    ("EL3e", "EL3", Some(-40.0)),
+    ("EL3f", "EL3", Some(-43.0)),
     ("EL3a", "EL3e", Some(21.0)),
     ("EL3f", "EL3c", Some(-43.0)),
     ("EL3d", "EL3f", Some(15.0)),
@@ -157,4 +163,35 @@ pub fn table4(stats: &[CaseStats]) -> (String, String) {
         );
     }
     (csv, md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn case(name: &str, q: f64, theta: f64) -> CaseStats {
+        let mut c: CaseStats = serde_json::from_value(serde_json::json!({
+            "case": name, "recordings": [], "release": 8.0, "t_from": 0.5, "t_to": 2.0, "samples": 10,
+            "Theta": 0.0914, "theta_cr": 0.0227, "d_p": 0.025, "mean_q_x": 0.0, "q_star": q, "q_star_stderr": 0.01 * q,
+            "theta_x_viscous": theta, "theta_x_viscous_stderr": 0.0, "theta_x_total": theta, "theta_x_balance": 0.09,
+            "q_star_wong_parker": 0.0, "q_star_wong_parker_nominal": 0.0, "q_star_mpm": 0.0, "mean_bed_elevation": 0.31,
+            "spin_up": null, "scatter_node": null, "note": "", "wall_s": 1.0, "grid_points": 1, "n_particles": 1, "order": 11
+        }))
+        .unwrap();
+        c.case = name.into();
+        c
+    }
+
+    #[test]
+    fn table4_rows_are_the_papers_comparisons() {
+        let stats = [case("EL3", 0.05, 0.07), case("EL3e", 0.03, 0.07), case("EL3b", 0.016, 0.0735)];
+        let (csv, md) = table4(&stats);
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        // EL3b and EL3e against EL3 (the pairs with EL3a, EL3c, EL3d, EL3f are absent)
+        assert_eq!(rows.len(), 2, "{csv}");
+        let b: Vec<f64> = rows[0].split(',').skip(2).filter_map(|v| v.parse().ok()).collect();
+        assert!((b[0] + 68.0).abs() < 1e-9 && (b[2] + 68.0).abs() < 1e-12 && (b[3] - 5.0).abs() < 1e-9, "{rows:?}");
+        assert!(md.contains("| EL3e | EL3 | -40.0 ± 0.8 % | -40 % |"), "{md}");
+        assert!(cases_csv(&stats).lines().count() == 4);
+    }
 }
