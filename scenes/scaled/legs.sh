@@ -14,7 +14,7 @@ scene=scenes/scaled/$case.toml
 runs=${RUNS:-runs/scaled}
 coupler=${COUPLER:-target/release/coupler}
 mkdir -p "$runs"
-last=$(ls -d "$runs/$case"-leg* 2>/dev/null | sed 's/.*-leg//' | sort -n | tail -1 || true)
+last=$(ls -d "$runs/$case"-leg*/ 2>/dev/null | sed -n 's|.*-leg\([0-9][0-9]*\)/$|\1|p' | sort -n | tail -1 || true)
 next=$(( ${last:-0} + 1 ))
 out=$runs/$case-leg$next
 end=$(sed -n 's/^steps = \([0-9]*\)/\1/p' "$scene" | head -1)
