@@ -305,21 +305,8 @@ impl Scene {
         if let (Some(p), Some(cfg)) = (self.particles.as_mut(), dem.as_mut()) {
             p.model.coupling = mode;
             cfg.model.coupling = mode;
-            // explicit sub-steps must fit the DEM step limit now, not at the release
-            if cfg.substeps > 0 {
-                let (h, limit) = (self.run.dt / cfg.substeps as f64, cfg.derived().dt_limit);
-                if h > limit * (1.0 + 1e-12) {
-                    return Err(ParamError::new(
-                        "particles.time.substeps",
-                        cfg.substeps,
-                        format!(
-                            "at least {} for run.dt = {} (DEM step limit {limit:.6e})",
-                            (self.run.dt / limit).ceil(),
-                            self.run.dt
-                        ),
-                    ));
-                }
-            }
+            // the sub-steps must fit the DEM step limit now, not at the release hours later
+            cfg.substeps(self.run.dt).map_err(|e| e.within("particles"))?;
         }
         self.dem = dem;
         Ok(self)

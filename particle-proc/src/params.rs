@@ -735,6 +735,32 @@ impl Config {
         }
     }
 
+    /// The DEM sub-steps under a coupling step `dt` (`time.substeps`, or as many as the step
+    /// limit needs) and their length; `Err` with the allowed range when the length exceeds
+    /// the limit (too few explicit sub-steps).
+    pub fn substeps(&self, dt: f64) -> Result<(usize, f64), ParamError> {
+        let n = if self.substeps > 0 {
+            self.substeps as usize
+        } else {
+            (dt / self.dt * (1.0 - 1e-12)).ceil().max(1.0) as usize
+        };
+        let h = dt / n as f64;
+        let limit = self.derived().dt_limit;
+        if !(h > 0.0 && h <= limit * (1.0 + 1e-12)) {
+            return Err(ParamError::new(
+                "time.substeps",
+                n,
+                format!(
+                    "at least {} for the coupling step {dt}: the DEM step dt/{n} = {h:.6e} is outside (0, {limit:.6e}] \
+                     (t_c/{}, time.max_dashpot)",
+                    (dt / limit).ceil(),
+                    self.min_steps_per_contact
+                ),
+            ));
+        }
+        Ok((n, h))
+    }
+
     /// Acceleration scale of the body force: F_b = V_p (β_i − 1)/(β − 1) · 1/(Θ d_p) e_g, which
     /// is eq. 22 for the reference particle and scales with volume and density otherwise.
     pub fn body_force(&self, d: f64, beta_i: f64) -> f64 {

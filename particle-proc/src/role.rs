@@ -141,25 +141,7 @@ impl ParticleRole {
     }
 
     fn substeps(&self, dt: f64) -> Result<(usize, f64), SolverError> {
-        let cfg = &self.dem.cfg;
-        let n = if cfg.substeps > 0 {
-            cfg.substeps as usize
-        } else {
-            (dt / cfg.dt * (1.0 - 1e-12)).ceil().max(1.0) as usize
-        };
-        let h = dt / n as f64;
-        let limit = cfg.derived().dt_limit;
-        if !(h > 0.0 && h <= limit * (1.0 + 1e-12)) {
-            return Err(serr(
-                "dt",
-                h,
-                format!(
-                    "DEM step dt/{n} outside (0, {limit:.6e}] (t_c/{}, time.max_dashpot)",
-                    cfg.min_steps_per_contact
-                ),
-            ));
-        }
-        Ok((n, h))
+        self.dem.cfg.substeps(dt).map_err(|e| serr("dt", dt, e.to_string()))
     }
 }
 

@@ -470,6 +470,20 @@ impl Case {
         with_fluid: bool,
     ) -> (Option<Scatter>, Vec<Curve>, Curve) {
         let (g, theta, d_p) = (&self.grid, self.cfg().shields, self.cfg().d_p);
+        // eq. 47 for q̂* and û_bed, ŵ_bed about 0, of fields [q, τ, u, w] per sample
+        let fits = |fields: &[[&[f64]; 4]]| -> Scatter {
+            let pairs = |k: usize, scale: f64| -> Vec<(f64, f64)> {
+                fields
+                    .iter()
+                    .flat_map(|f| f[1].iter().zip(f[k]).map(move |(t, v)| (theta * t - theta_cr, scale * v)))
+                    .collect()
+            };
+            Scatter {
+                q: fit_scatter(&pairs(0, q_scale)),
+                u_bed: fit_scatter(&pairs(2, 1.0)),
+                w_bed: rms_about(fields.iter().flat_map(|f| f[3].iter().copied()), 0.0),
+            }
+        };
         let sigma = |fields: &[[&[f64]; 4]]| -> [f64; 3] {
             if !with_fluid {
                 let s = fields.iter().flat_map(|f| {
@@ -478,18 +492,9 @@ impl Case {
                 });
                 return [rms_about(s, 0.0), f64::NAN, f64::NAN];
             }
-            let pairs = |k: usize, scale: f64| -> Vec<(f64, f64)> {
-                fields
-                    .iter()
-                    .flat_map(|f| f[1].iter().zip(f[k]).map(move |(t, v)| (theta * t - theta_cr, scale * v)))
-                    .collect()
-            };
+            let f = fits(fields);
             let s = |p: Option<FitScatter>| p.map_or(f64::NAN, |p| p.sigma);
-            [
-                s(fit_scatter(&pairs(0, q_scale))),
-                s(fit_scatter(&pairs(2, 1.0))),
-                rms_about(fields.iter().flat_map(|f| f[3].iter().copied()), 0.0),
-            ]
+            [s(f.q), s(f.u_bed), f.w_bed]
         };
         let fields_of = |b: &BedSample| -> [Vec<f64>; 4] {
             match &b.fluid {
@@ -502,14 +507,7 @@ impl Case {
             v.iter().map(|f| [f[0].as_slice(), f[1].as_slice(), f[2].as_slice(), f[3].as_slice()]).collect()
         }
         let base = sigma(&view(&raw));
-        let node = with_fluid.then(|| {
-            let pairs = |k: usize, scale: f64| -> Vec<(f64, f64)> {
-                raw.iter()
-                    .flat_map(|f| f[1].iter().zip(&f[k]).map(move |(t, v)| (theta * t - theta_cr, scale * v)))
-                    .collect()
-            };
-            Scatter { q: fit_scatter(&pairs(0, q_scale)), u_bed: fit_scatter(&pairs(2, 1.0)), w_bed: base[2] }
-        });
+        let node = with_fluid.then(|| fits(&view(&raw)));
         let norm = |s: [f64; 3]| [s[0] / base[0], s[1] / base[1], s[2] / base[2]];
         let node_gamma = g.lx / g.nx() as f64 * g.ly / g.ny() as f64 / (d_p * d_p);
         let mut curves = Vec::new();

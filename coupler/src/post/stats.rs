@@ -150,19 +150,21 @@ mod tests {
 
     #[test]
     fn scatter_is_about_the_fit_over_the_supercritical_points() {
-        // an exact law plus ±ε alternating: σ = ε (the fit stays the law to O(ε²)); two
-        // sub-critical points of four are reported, not fitted
-        let mut pairs: Vec<(f64, f64)> = (1..=200)
-            .map(|i| 0.001 * i as f64)
-            .enumerate()
-            .map(|(k, x)| (x, 2.0 * x.powf(1.5) * (1.0 + if k % 2 == 0 { 1e-3 } else { -1e-3 })))
+        // each x twice, at y (1 ± ε) of an exact law: the log-space fit keeps the exponent and
+        // takes a (1 − ε²)^½ (the mean of ln(1 ± ε)); σ is then the RMS about that law
+        let eps = 1e-3;
+        let mut pairs: Vec<(f64, f64)> = (1..=100)
+            .flat_map(|i| [1.0 + eps, 1.0 - eps].map(|f| (0.001 * i as f64, f * 2.0 * (0.001 * i as f64).powf(1.5))))
             .collect();
         let f = fit_scatter(&pairs).unwrap();
-        assert!((f.b - 1.5).abs() < 1e-4 && (f.a - 2.0).abs() < 2e-4, "{f:?}");
-        let rms = (pairs.iter().map(|(x, _)| (2e-3 * x.powf(1.5)).powi(2)).sum::<f64>() / 200.0).sqrt();
-        assert!((f.sigma / rms - 1.0).abs() < 1e-3, "{} vs {rms}", f.sigma);
+        let a = 2.0 * (1.0 - eps * eps).sqrt();
+        assert!((f.b - 1.5).abs() < 1e-12 && (f.a / a - 1.0).abs() < 1e-12, "{f:?}");
+        let rms = (pairs.iter().map(|(x, y)| (y - a * x.powf(1.5)).powi(2)).sum::<f64>() / 200.0).sqrt();
+        assert!((f.sigma / rms - 1.0).abs() < 1e-9, "{} vs {rms}", f.sigma);
+        // sub-critical points are reported, not fitted
         pairs.extend([(-0.01, 0.1), (0.0, 0.2)].repeat(100));
-        assert!((fit_scatter(&pairs).unwrap().subcritical_share - 0.5).abs() < 1e-15);
+        let g = fit_scatter(&pairs).unwrap();
+        assert!((g.subcritical_share - 0.5).abs() < 1e-15 && g.sigma == f.sigma);
     }
 
     #[test]
