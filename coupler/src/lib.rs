@@ -4,6 +4,7 @@
 pub mod cli;
 pub mod explain;
 pub mod handshake;
+pub mod initial_field;
 pub mod migrate;
 pub mod plane;
 pub mod post;

@@ -1,11 +1,13 @@
 //! Builds the solver core for a role from the effective scene (what `coupler serve` runs).
 
 use crate::scene::Scene;
+use fluid_proc::params::Initial;
 use fluid_proc::prescribed::PrescribedFlow;
 use fluid_proc::role::FluidRole;
 use particle_proc::role::ParticleRole;
 use schemas::ParamError;
 use schemas::solver::{CoupledSolver, Role};
+use std::path::Path;
 
 /// The in-process solver for `role`, as the scene configures it.
 pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamError> {
@@ -18,8 +20,23 @@ pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamE
             }
             if let Some(f) = &scene.fluid {
                 let cfg = f.validate()?;
-                let role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
+                let initial = cfg.params.initial.clone();
+                let mut role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
+                if let Initial::Field { path, step } = initial {
+                    let recorded = crate::initial_field::read(Path::new(&path), step)?;
+                    let u = recorded.onto(&role.solver().coupling_grid())?;
+                    role.solver_mut()
+                        .set_initial_velocity(u)
+                        .map_err(|e| ParamError::new("fluid.initial", e, "a velocity the solver takes"))?;
+                    eprintln!(
+                        "fluid: initial velocity from {path}, step {} (t = {}), {} nodes onto {}",
+                        recorded.step,
+                        recorded.time,
+                        recorded.grid.n_nodes(),
+                        role.solver().coupling_grid().n_nodes()
+                    );
+                }
                 return Ok(Box::new(role));
             }
             Err(ParamError::new("fluid", "absent", "a [fluid] or [prescribed_flow] section"))

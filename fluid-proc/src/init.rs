@@ -75,13 +75,14 @@ impl SplitMix {
     }
 }
 
-/// Velocity of the configured initial condition (`Checkpoint` is handled by the caller).
+/// Velocity of the configured initial condition (`Field` starts at rest here; the shell then
+/// sets the recorded velocity).
 pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
     use crate::params::Initial;
     let p = &cfg.params;
     let zero = || vec![0.0; mesh.n_nodes()];
     match &p.initial {
-        Initial::Rest | Initial::Checkpoint { .. } => [zero(), zero(), zero()],
+        Initial::Rest | Initial::Field { .. } => [zero(), zero(), zero()],
         Initial::Laminar => [mesh.sample(|_, _, z| laminar_u(cfg, z)), zero(), zero()],
         Initial::Perturbed { base, amplitude, seed, floor } => {
             let base_u = |z: f64| match base {

@@ -31,6 +31,7 @@ pub mod pcg;
 pub mod pnpn2;
 pub mod prescribed;
 pub mod reference;
+pub mod regrid;
 pub mod role;
 mod simd;
 pub mod solver;

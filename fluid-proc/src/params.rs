@@ -76,10 +76,17 @@ pub enum Initial {
         #[serde(default)]
         floor: f64,
     },
-    /// The state saved by a checkpoint (file read by the process shell, which passes the
-    /// bytes to `FluidRole::restore`).
-    Checkpoint {
+    /// The velocity of a recorded flow: the `fluid/fields` sample of a recording (`path`,
+    /// relative to the working directory) at `step` (default: its last sample holding u),
+    /// interpolated onto this mesh ([`crate::regrid`]) — another order, element count or z
+    /// grading of the same box. The run starts at t = 0 from it; the file is read by the
+    /// process shell (`coupler serve`), which hands the velocity to
+    /// [`FluidSolver::set_initial_velocity`](crate::FluidSolver::set_initial_velocity).
+    /// (A run continued bit for bit is `coupler run --restart`, not an initial condition.)
+    Field {
         path: String,
+        #[serde(default)]
+        step: Option<u64>,
     },
 }
 
@@ -236,6 +243,11 @@ impl FluidParams {
                 self.z_stretch,
                 format!("z elements of at least 1e-6 of the height (smallest {h_min:e})"),
             ));
+        }
+        if let Initial::Field { path, .. } = &self.initial
+            && path.trim().is_empty()
+        {
+            return Err(ParamError::new("initial.path", "\"\"", "the path of a recording with a fluid/fields sample"));
         }
         if let Initial::Perturbed { amplitude, floor, base, .. } = self.initial {
             check::in_closed("initial.amplitude", amplitude, 0.0, 10.0)?;

@@ -33,6 +33,7 @@ use crate::params::{FluidConfig, Forcing, SolverKind, Splitting, WallBc};
 use crate::pcg::{self, SolveReport};
 use crate::pnpn2::PnPn2;
 use rayon::prelude::*;
+use schemas::ParamError;
 use std::sync::Arc;
 
 pub type Vec3 = [Vec<f64>; 3];
@@ -131,8 +132,8 @@ struct Projected {
 }
 
 impl FluidSolver {
-    /// A solver at t = 0 with the configured initial condition (`checkpoint` starts at rest;
-    /// the shell then calls [`restore`](crate::checkpoint)).
+    /// A solver at t = 0 with the configured initial condition (`field` starts at rest; the
+    /// shell then calls [`set_initial_velocity`](Self::set_initial_velocity)).
     pub fn new(cfg: FluidConfig) -> Result<Self, FluidError> {
         let threads = cfg.params.threads;
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| {
@@ -194,6 +195,36 @@ impl FluidSolver {
         };
         s.state.p = s.install(|| s.instantaneous_pressure());
         Ok(s)
+    }
+
+    /// Replaces the velocity of a solver that has not stepped (the `field` initial condition)
+    /// and recomputes the initial pressure from it.
+    pub fn set_initial_velocity(&mut self, u: Vec3) -> Result<(), FluidError> {
+        let n = self.n();
+        if self.state.step != 0 || !self.state.u_hist.is_empty() {
+            return Err(ParamError::new(
+                "fluid.initial",
+                format!("set at step {}", self.state.step),
+                "before the first step",
+            )
+            .into());
+        }
+        for (c, comp) in u.iter().enumerate() {
+            if comp.len() != n {
+                return Err(FluidError::InputLength { field: "initial velocity", len: comp.len(), expected: n });
+            }
+            if let Some(q) = comp.iter().position(|v| !v.is_finite()) {
+                return Err(ParamError::new(
+                    "fluid.initial.path",
+                    format!("velocity[{c}] = {} at node {q}", comp[q]),
+                    "a finite recorded velocity",
+                )
+                .into());
+            }
+        }
+        self.state.u = u;
+        self.state.p = self.install(|| self.instantaneous_pressure());
+        Ok(())
     }
 
     /// The pressure of the current velocity without time history (for the initial state):
