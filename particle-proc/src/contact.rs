@@ -16,11 +16,15 @@
 //! particle with many contacts goes unstable at t_c/Δt ≈ 10.
 //!
 //! The tangential force (eq. 35) gets the impulse `min(μ_c |J_n|, η_t |v_t| τ_c / (1 + h/2))`
-//! opposite the slip `v_t` at the start of the step, where `τ_c` is the part of the step in
-//! contact and `h = η_t τ_c Σ n_k/m_t,k` (n_k the contacts of each side, m_t,k its slip mass
-//! m/(1 + m r²/I)): the viscous branch is the trapezoidal (Crank–Nicolson) update of the
-//! slip, shared among the contacts of a particle, so that it stays stable in a dense bed where
-//! the explicit η_t = η_n damping would exceed 2/Δt. The rolling torque (eq. 41) gets
+//! opposite `v_t = v_tⁿ + ½ Δv_t,free`, the slip at the start of the step moved half way by
+//! every other term of the step (normal contact impulses, body and hydrodynamic forces and
+//! torque: the [`Body`] velocities, docs/physics.md D20), where `τ_c` is the part of the step
+//! in contact and `h = η_t τ_c Σ n_k/m_t,k` (n_k the contacts of each side, m_t,k its slip
+//! mass m/(1 + m r²/I)): the viscous branch is the trapezoidal (Crank–Nicolson) update of the
+//! slip, J = −η_t τ_c (v_tⁿ + ½ Δv_t,free)/(1 + h/2), shared among the contacts of a
+//! particle, so that it stays stable in a dense bed where the explicit η_t = η_n damping
+//! would exceed 2/Δt, and a steady tangential load F slips at F/η_t exactly (with the start
+//! slip alone it was (1 + h/2) F/η_t). η_t is eq. 32's η_n, not the matched one. The rolling torque (eq. 41) gets
 //! `min(ϑ_r |J_n| r_ij, I_red |ω_Δ|)`, the cap being the regularisation of docs/physics.md (rolling
 //! friction never reverses ω_Δ within a step). Their instantaneous values for the next
 //! position update are these impulses over Δt.
@@ -45,17 +49,21 @@
 
 use crate::vec3::*;
 
-/// Spring stiffness and dashpot coefficient of one contact, as the integrator uses them.
+/// Spring stiffness and dashpot coefficient of one contact, as the integrator uses them, and
+/// the tangential dashpot η_t = η_n of eq. 32 (never matched: the slip update is
+/// trapezoidal, its steady state exact with eq. 35's own coefficient).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Spring {
     pub k: f64,
     pub eta: f64,
+    pub eta_t: f64,
 }
 
 impl Spring {
     /// eq. 30 with eq. 32: k_c and η_n = 2ζ√(k_c m_eff).
     pub fn exact(k: f64, m_eff: f64, zeta: f64) -> Self {
-        Self { k, eta: 2.0 * zeta * (k * m_eff).sqrt() }
+        let eta = 2.0 * zeta * (k * m_eff).sqrt();
+        Self { k, eta, eta_t: eta }
     }
 
     /// The constants that make one step of the integrator map a contact's (δ, Δt δ̇) with
@@ -87,7 +95,7 @@ impl Spring {
         if !((0.0..2.0).contains(&c) && kk > 0.0 && kk < 4.0) {
             return exact;
         }
-        Self { k: kk * m_eff / (dt * dt), eta: c * m_eff / dt }
+        Self { k: kk * m_eff / (dt * dt), eta: c * m_eff / dt, eta_t: exact.eta }
     }
 }
 
@@ -118,7 +126,9 @@ pub fn damping_ratio(e: f64) -> f64 {
 pub struct Body {
     /// Radius at the contact (0 for a wall).
     pub r: f64,
-    /// The velocity and angular velocity at the start of the step.
+    /// The velocity and angular velocity the tangential and rolling laws read: the impulse
+    /// scheme's start-of-step values moved half way by the step's non-tangential terms (D20),
+    /// the Verlet scheme's half-step values.
     pub v: V3,
     pub w: V3,
     /// n_contacts / m_t (0 for a wall or a fixed particle): the share of the slip mobility.
@@ -330,7 +340,7 @@ impl ContactLaw {
         if d0 <= 0.0 && d1 <= 0.0 {
             return None;
         }
-        let Spring { k, eta } = pair.spring; // eq. 32, η_t = η_n
+        let Spring { k, eta, eta_t } = pair.spring; // eq. 32
         let n1 = scale(pair.r1, 1.0 / dist1); // eq. 25
         let nm = add(scale(pair.r0, 1.0 / dist0), n1);
         let nm = scale(nm, 1.0 / norm(nm));
@@ -340,7 +350,7 @@ impl ContactLaw {
         if TAN && frac > 0.0 {
             let (i, j) = bodies();
             let roll = || (pair.i_red, pair.r_roll);
-            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta, frac * dt, roll);
+            let (jt, ang_i, ang_j) = self.turn_impulses(nm, &i, &j, jn.abs(), eta_t, frac * dt, roll);
             if let Some(jt) = jt {
                 c.impulse = add(c.impulse, jt);
             }
@@ -370,8 +380,8 @@ impl ContactLaw {
         let mut out = TouchForce { force: scale(n, -f_n), turn: [0.0; 3], f_n: f_n.abs(), overlap: d };
         if TAN {
             let vt = slip_velocity(c.dv, c.ws, n);
-            let h_half = 0.5 * c.spring.eta * dt * c.mobility;
-            let g = slip_coefficient(self.mu * out.f_n, c.spring.eta, dot(vt, vt), 1.0 + h_half);
+            let h_half = 0.5 * c.spring.eta_t * dt * c.mobility;
+            let g = slip_coefficient(self.mu * out.f_n, c.spring.eta_t, dot(vt, vt), 1.0 + h_half);
             let ft = scale(vt, if self.tangential { -g } else { 0.0 });
             out.force = add(out.force, ft);
             if self.rotation {
@@ -523,7 +533,7 @@ mod tests {
             rolling_on: false,
             rotation: false,
         };
-        let s = Spring { k: 2.0, eta: 3.0 };
+        let s = Spring { k: 2.0, eta: 3.0, eta_t: 3.0 };
         // gap 0.1, closing at u = 1, dt = 0.4: in touch for t = 0.3 of the step
         let f = law.drift_force([1.1, 0.0, 0.0], 1.1, 1.0, s, [1.0, 0.0, 0.0], 0.4);
         let t: f64 = 0.3;

@@ -343,6 +343,12 @@ pub struct Dem {
     x_old: Vec<V3>,
     v_pred: Vec<V3>,
     w_pred: Vec<V3>,
+    /// Impulse scheme with the tangential law: each particle's velocity and angular velocity
+    /// at the middle of the step under every term but the tangential ones (docs/physics.md
+    /// D20), the slip that eq. 35's trapezoidal update reads ([`Dem::free_midpoints`]);
+    /// empty otherwise. `normal_sums`: the step's normal contact impulses per particle.
+    mid: Vec<(V3, V3)>,
+    normal_sums: Vec<V3>,
     primed: bool,
     /// The largest displacement of a particle in the last drift (guesses the next one's).
     last_move: f64,
@@ -814,6 +820,8 @@ impl Dem {
             x_old: particles.x.clone(),
             v_pred: particles.v.clone(),
             w_pred: particles.omega.clone(),
+            mid: Vec::new(),
+            normal_sums: Vec::new(),
             primed: false,
             last_move: 0.0,
             next_move: None,
@@ -895,10 +903,13 @@ impl Dem {
         self.hydro.force(&s, v, w, self.p.d[i], self.p.beta[i])
     }
 
-    /// Particle `k` as a contact partner with contact radius `r`.
+    /// Particle `k` as a contact partner with contact radius `r`: its slip mobility and the
+    /// velocities the tangential and rolling laws read, those of the step's start moved half
+    /// way by the non-tangential terms (D20; [`Dem::free_midpoints`]).
     #[inline(always)]
     fn body_of(&self, k: usize, r: f64) -> Body {
-        Body { r, v: self.p.v[k], w: self.p.omega[k], slip_mobility: self.mobility[k] }
+        let (v, w) = self.mid.get(k).copied().unwrap_or((self.p.v[k], self.p.omega[k]));
+        Body { r, v, w, slip_mobility: self.mobility[k] }
     }
 
     /// Reduced rotational inertia of a pair (a fixed partner's side: the mobile one's).
@@ -985,50 +996,141 @@ impl Dem {
         }
     }
 
+    /// The listed pair `i`, `j` (entry `e`, separation `r1` at the end of the step) over the
+    /// step.
+    #[inline(always)]
+    fn pair_of(&self, i: usize, j: usize, e: usize, r1: V3) -> Pair {
+        let (d, dom) = (&self.p.d, &self.cfg.bounds);
+        Pair {
+            r0: min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly),
+            r1,
+            reach: 0.5 * (d[i] + d[j]),
+            spring: self.pair_spring(e, i, j),
+            i_red: self.i_red(i, j),
+            r_roll: d[i] * d[j] / (2.0 * (d[i] + d[j])),
+        }
+    }
+
     /// The impulse of the listed pair `i`, `j` (entry `e`, separation `r1` at the end of the
     /// step) touching during the step.
     #[inline(never)]
     fn pair_impulse<const TAN: bool>(&self, i: usize, j: usize, e: usize, r1: V3, dt: f64, out: &ImpulseOut) {
-        let (d, dom) = (&self.p.d, &self.cfg.bounds);
-        let (ri, rj) = (0.5 * d[i], 0.5 * d[j]);
-        let pair = Pair {
-            r0: min_image(self.x_old[i], self.x_old[j], dom.lx, dom.ly),
-            r1,
-            reach: ri + rj,
-            spring: self.pair_spring(e, i, j),
-            i_red: self.i_red(i, j),
-            r_roll: d[i] * d[j] / (2.0 * (d[i] + d[j])),
-        };
+        let (ri, rj) = (0.5 * self.p.d[i], 0.5 * self.p.d[j]);
         let bodies = || (self.body_of(i, ri), self.body_of(j, rj));
-        if let Some(c) = self.law.impulse::<TAN>(&pair, bodies, dt) {
+        if let Some(c) = self.law.impulse::<TAN>(&self.pair_of(i, j, e, r1), bodies, dt) {
             self.add_impulse::<TAN>(i, &c, true, out);
             self.add_impulse::<TAN>(j, &c, false, out);
         }
     }
 
-    /// The walls' impulses on the mobile particle `i` near one.
-    #[inline(never)]
-    fn wall_impulses<const TAN: bool>(&self, i: usize, dt: f64, out: &ImpulseOut) {
+    /// The walls the mobile particle `i` touches during the step, as pairs.
+    #[inline(always)]
+    fn wall_pairs(&self, i: usize) -> impl Iterator<Item = Pair> + '_ {
         let dom = &self.cfg.bounds;
         let ri = 0.5 * self.p.d[i];
         let (z_old, z_new) = (self.x_old[i][2], self.p.x[i][2]);
-        let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
-        for (w0, w1) in [(dom.z0 - z_old, dom.z0 - z_new), (dom.z1 - z_old, dom.z1 - z_new)] {
-            if w0.abs() >= ri && w1.abs() >= ri {
-                continue;
-            }
-            let pair = Pair {
+        [(dom.z0 - z_old, dom.z0 - z_new), (dom.z1 - z_old, dom.z1 - z_new)]
+            .into_iter()
+            .filter(move |(w0, w1)| w0.abs() < ri || w1.abs() < ri)
+            .map(move |(w0, w1)| Pair {
                 r0: [0.0, 0.0, w0],
                 r1: [0.0, 0.0, w1],
                 reach: ri,
                 spring: self.wall_spring(i),
                 i_red: self.inertia[i],
                 r_roll: ri,
-            };
+            })
+    }
+
+    /// The walls' impulses on the mobile particle `i` near one.
+    #[inline(never)]
+    fn wall_impulses<const TAN: bool>(&self, i: usize, dt: f64, out: &ImpulseOut) {
+        let ri = 0.5 * self.p.d[i];
+        let wall = Body { r: 0.0, v: [0.0; 3], w: [0.0; 3], slip_mobility: 0.0 };
+        for pair in self.wall_pairs(i) {
             if let Some(c) = self.law.impulse::<TAN>(&pair, || (self.body_of(i, ri), wall), dt) {
                 self.add_impulse::<TAN>(i, &c, true, out);
             }
         }
+    }
+
+    /// The normal impulses (eq. 30 along the step, positions only) of slab `s`'s rows — every
+    /// touching listed pair and wall — into the per-particle sums `jn` (run by
+    /// [`NeighborList::coloured`]; the gaps are read, not refreshed).
+    fn normal_rows(&self, s: usize, dt: f64, jn: &Shared<V3>) {
+        let (p, nl, dom) = (&self.p, &self.nl, &self.cfg.bounds);
+        let no_bodies = || -> (Body, Body) { unreachable!("the normal law reads no bodies") };
+        // SAFETY: m is a particle of this slab or the next one (the colouring)
+        let add_to = |m: usize, imp: V3| {
+            if !p.fixed[m] {
+                let a = unsafe { jn.at(m) };
+                *a = add(*a, imp);
+            }
+        };
+        for k in nl.rows(s) {
+            let i = nl.order()[k] as usize;
+            if !p.fixed[i] {
+                for pair in self.wall_pairs(i) {
+                    if let Some(c) = self.law.impulse::<false>(&pair, no_bodies, dt) {
+                        add_to(i, c.impulse);
+                    }
+                }
+            }
+            let row = nl.row(k);
+            let interior = nl.kinds(k..k + 1)[0].interior;
+            let xi = p.x[i];
+            for (m, (&j, &g0)) in nl.list()[row.clone()].iter().zip(&self.gaps[row.clone()]).enumerate() {
+                let j = j as usize;
+                let reach = 0.5 * (p.d[i] + p.d[j]);
+                let r1 = if interior { sub(p.x[j], xi) } else { min_image(xi, p.x[j], dom.lx, dom.ly) };
+                if g0 < 0.0 || dot(r1, r1) < reach * reach {
+                    if let Some(c) = self.law.impulse::<false>(&self.pair_of(i, j, row.start + m, r1), no_bodies, dt) {
+                        add_to(i, c.impulse);
+                        add_to(j, scale(c.impulse, -1.0));
+                    }
+                }
+            }
+        }
+    }
+
+    /// D20 (docs/physics.md): the slip eq. 35's trapezoidal update needs is the mean of the
+    /// step's start and end, and the end moves with every other term of the step — the
+    /// normal contact impulses, the body force and the hydrodynamic force and torque (as
+    /// [`Dem::update_velocity`] applies them). Stores v + ½Δv_free, ω + ½Δω_free per particle
+    /// in `mid`, which [`Dem::body_of`] hands to the tangential law; under a steady tangential
+    /// load F the slip is then F/η_t, where the start-of-step slip alone gives (1 + h/2) F/η_t.
+    /// (The rolling torques of the other contacts are left out of Δω_free.)
+    fn free_midpoints(&mut self, dt: f64, hydro: &[HydroForce]) {
+        let n = self.p.len();
+        self.normal_sums.clear();
+        self.normal_sums.resize(n, [0.0; 3]);
+        let jn = Shared::new(&mut self.normal_sums);
+        let this = &*self;
+        this.nl.coloured(&this.pool, |s| this.normal_rows(s, dt, &jn));
+        let mut mid = std::mem::take(&mut self.mid);
+        mid.resize(n, ([0.0; 3], [0.0; 3]));
+        let this = &*self;
+        let (hydro_on, rotation) = (this.cfg.model.hydrodynamic(), this.cfg.model.rotation);
+        this.pool.install(|| {
+            mid.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, m)| {
+                let (v, w) = (this.p.v[i], this.p.omega[i]);
+                if this.p.fixed[i] {
+                    *m = (v, w);
+                    return;
+                }
+                let k = &this.kin[i];
+                let mut imp = add(this.normal_sums[i], [0.0, 0.0, k.body * dt]);
+                let mut ang = [0.0; 3];
+                if hydro_on {
+                    let hs = &this.hstate[i];
+                    imp = axpy(imp, 0.5 * dt, add(hs.fh, hydro[i].force));
+                    ang = scale(add(hs.th, hydro[i].torque), 0.5 * dt);
+                }
+                let w_mid = if rotation { axpy(w, 0.5 * k.inv_inertia, ang) } else { w };
+                *m = (axpy(v, 0.5 * k.inv_mass, imp), w_mid);
+            })
+        });
+        self.mid = mid;
     }
 
     /// The force pass (run by [`NeighborList::coloured`]): normal contact forces for the next
@@ -1712,8 +1814,12 @@ impl Dem {
             });
         }
         let t2 = std::time::Instant::now();
-        // 4. contact impulses, and the force pass's candidates for speeds up to a bound
+        // 4. contact impulses (the tangential law at the free mid-step slip, D20), and the
+        // force pass's candidates for speeds up to a bound
         let v_bound = self.candidate_speed_factor * self.v_max;
+        if !verlet && self.law.tangential {
+            self.free_midpoints(dt, &sc.hydro);
+        }
         if !verlet {
             sc.cands.resize_with(self.nl.slabs(), Vec::new);
             let out = ImpulseOut {

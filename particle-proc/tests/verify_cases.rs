@@ -31,6 +31,11 @@ fn settling_reaches_the_terminal_reynolds_number_and_second_order_transient() {
 }
 
 #[test]
+fn a_sphere_under_a_steady_tangential_load_slips_at_the_viscous_law() {
+    assert_rows(verify::sliding::sliding_rows());
+}
+
+#[test]
 fn interpolation_is_exact_for_multilinear_fields() {
     assert_rows(verify::coupling::interpolation_rows());
 }

@@ -8,6 +8,7 @@ pub mod coupling;
 pub mod energy;
 pub mod impact;
 pub mod settling;
+pub mod sliding;
 pub mod threads;
 
 use crate::params::{Coupling, ParticleParams, Preset, Scheme};
@@ -59,6 +60,7 @@ pub fn run(suite: Suite, mut progress: impl FnMut(&str)) -> Report {
     case("energy", &|| energy::energy_rows(1000, Scheme::Impulse, &[10.0, 20.0, 40.0]));
     case("energy (verlet)", &|| energy::energy_rows(1000, Scheme::Verlet, &[10.0, 20.0]));
     case("settling", &settling::settling_rows);
+    case("sliding", &sliding::sliding_rows);
     case("interpolation", &coupling::interpolation_rows);
     case("deposition", &coupling::deposition_rows);
     case("threads", &threads::thread_rows);
