@@ -277,16 +277,31 @@ impl Case {
     }
 
     /// The run's history at the bed samples: bulk velocity (the fluid's status of that step),
-    /// ⟨τ_xz(z_b)⟩ and ⟨z_b⟩ — the spin-up's approach to a stationary flow.
+    /// ⟨τ_xz(z_b)⟩, the bed-surface Reynolds stress −⟨u′w′⟩ and rms u′ (u′, w′ about their
+    /// plane means: turbulence that decays shows here first) and ⟨z_b⟩ — the spin-up's
+    /// approach to a stationary flow.
     fn history(&self) -> String {
-        let mut s = String::from("step,time,time_after_release,bulk_velocity,bed_shear,mean_z_b\n");
+        let mut s = String::from(
+            "step,time,time_after_release,bulk_velocity,bed_shear,bed_reynolds_stress,bed_u_rms,mean_z_b\n",
+        );
         let release = self.cfg().release;
+        let g = &self.grid;
         for b in &self.bed {
             let k = self.bulk.partition_point(|p| p.0 < b.time - 1e-12);
             let bulk = self.bulk.get(k).filter(|p| (p.0 - b.time).abs() < 1e-9).map_or(f64::NAN, |p| p.1);
-            let tau = b.fluid.as_ref().map_or(f64::NAN, |f| area_mean(&self.grid, &f[0]));
-            let _ =
-                writeln!(s, "{},{},{},{bulk},{tau},{}", b.step, b.time, b.time - release, area_mean(&self.grid, &b.zb));
+            let (tau, rs, rms) = b.fluid.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN), |f| {
+                let mu = area_mean(g, &f[1]);
+                let u2: Vec<f64> = f[1].iter().map(|u| (u - mu) * (u - mu)).collect();
+                (area_mean(g, &f[0]), total_stress(g, f) - area_mean(g, &f[0]), area_mean(g, &u2).sqrt())
+            });
+            let _ = writeln!(
+                s,
+                "{},{},{},{bulk},{tau},{rs},{rms},{}",
+                b.step,
+                b.time,
+                b.time - release,
+                area_mean(g, &b.zb)
+            );
         }
         s
     }
@@ -689,7 +704,9 @@ mod tests {
         }
         let history = std::fs::read_to_string(dir.join("out/history.csv")).unwrap();
         let row: Vec<f64> = history.lines().nth(2).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
-        assert!(row[3] == 15.0 && (row[4] - 0.08).abs() < 1e-15 && (row[5] - 0.31).abs() < 1e-15, "{history}");
+        // the recorded ⟨u′w′⟩ = 0.1 on the 4-node period: Reynolds stress −0.1; rms u′ = 1/√2
+        assert!(row[3] == 15.0 && (row[4] - 0.08).abs() < 1e-15 && (row[7] - 0.31).abs() < 1e-15, "{history}");
+        assert!((row[5] + 0.1).abs() < 1e-12 && (row[6] - 0.5f64.sqrt()).abs() < 1e-12, "{history}");
         // a spin-up leg alone: no sample after release, and the message says where its history is
         let c = dir.join("c.mcap");
         leg(&c, 0..=150, 0.02, 0.08);
