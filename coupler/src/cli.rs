@@ -156,7 +156,7 @@ fn serve(args: &transport::shell::ServeArgs) -> Result<()> {
         eprintln!("note: {n}");
     }
     // Each solver runs on its own pool of `threads` (its section's key).
-    let mut solver = crate::solvers::build(&scene, role)?;
+    let mut solver = crate::solvers::build(&scene, role, args.restore.is_none())?;
     match transport::shell::run(args, solver.as_mut(), &text) {
         // Already reported to the coupler through the status stream, which prints it once.
         Err(transport::TransportError::Solver { .. }) => std::process::exit(2),
@@ -170,6 +170,15 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Cmd::Run { scene, out, quiet, restart, from, until } => (|| {
             let scene = load(&scene)?;
+            if let Some(fluid_proc::params::Initial::Field { path, .. }) = scene.fluid.as_ref().map(|f| &f.initial)
+                && restart.is_none()
+                && !std::path::Path::new(path).is_file()
+            {
+                anyhow::bail!(
+                    "invalid `fluid.initial.path` = {path:?}: allowed an existing recording (run the scene that \
+                     writes it first; relative paths are from the working directory)"
+                );
+            }
             let mut l = launch(&scene, &out)?;
             l.restart = restart.zip(from);
             if let (Some(u), Some(f)) = (until, from) {

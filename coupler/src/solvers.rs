@@ -9,8 +9,10 @@ use schemas::ParamError;
 use schemas::solver::{CoupledSolver, Role};
 use std::path::Path;
 
-/// The in-process solver for `role`, as the scene configures it.
-pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamError> {
+/// The in-process solver for `role`, as the scene configures it; `from_initial`: the run
+/// starts from the scene's initial condition (false: a checkpoint will replace the state, so
+/// a recorded initial field is not read).
+pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn CoupledSolver>, ParamError> {
     match role {
         Role::Fluid => {
             if let Some(p) = &scene.prescribed_flow {
@@ -23,7 +25,9 @@ pub fn build(scene: &Scene, role: Role) -> Result<Box<dyn CoupledSolver>, ParamE
                 let initial = cfg.params.initial.clone();
                 let mut role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
-                if let Initial::Field { path, step } = initial {
+                if let Initial::Field { path, step } = initial
+                    && from_initial
+                {
                     let recorded = crate::initial_field::read(Path::new(&path), step)?;
                     let u = recorded.onto(&role.solver().coupling_grid())?;
                     role.solver_mut()

@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Runs the next leg of a scaled case: continues from the newest checkpoint of its earlier legs
 # (runs/scaled/CASE-legK/checkpoints) for at most LEG steps, into runs/scaled/CASE-leg(K+1).
-#   scenes/scaled/legs.sh el3 [LEG]          # LEG defaults to 25000 steps (≈ 1.6 h here)
-#   FROM=runs/scaled/el3-leg4 STEP=80000 scenes/scaled/legs.sh el3e   # a family member from
-#                                               # the EL3 spin-up's release checkpoint
+#   scenes/scaled/legs.sh el3-n7-trigger 5000   # the turbulence trigger (order 7, ≈ 7 min)
+#   scenes/scaled/legs.sh el3-n7 30000          # order 7: frozen bed from the trigger's flow,
+#                                               # release at step 20000, statistics (≈ 1 h)
+#   FROM=runs/scaled/el3-n7-leg1 STEP=20000 scenes/scaled/legs.sh el3e-n7   # a family member
+#                                               # from the release checkpoint
+#   scenes/scaled/legs.sh el3 [LEG]              # order 11 from el3-n7's flow at its release;
+#                                               # LEG defaults to 25000 steps (≈ 1.6 h here)
 # Needs target/release/coupler (cargo build --release -p coupler). `coupler analyze` on all the
 # legs' run.mcap joins them into one run.
 set -euo pipefail
