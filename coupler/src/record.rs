@@ -92,6 +92,8 @@ pub struct RecordStats {
     pub bytes: u64,
     /// Seconds the writer thread spent writing.
     pub write_seconds: f64,
+    /// Chunks closed at step boundaries before the end ([`CHUNK_EVERY`]).
+    pub chunks_closed: u64,
 }
 
 /// Handle on the writer thread.
@@ -105,6 +107,11 @@ pub struct Recorder {
 /// Queue depth: a few messages; beyond that the coupler waits for the disk (back-pressure,
 /// measured as recording time).
 const QUEUE: usize = 8;
+
+/// The open chunk is closed and handed to the OS at the first step boundary (a `control`
+/// message) after this much wall time: a coupler killed with SIGKILL leaves a file that a
+/// streaming reader reads up to that point, so it loses at most this long plus one step.
+const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_millis(200);
 
 impl Recorder {
     /// Starts the writer thread on `path`, with `metadata` as the `bedload` metadata record.
@@ -181,8 +188,14 @@ fn write_loop(
     let werr = |e: mcap::McapError| RecordError::Write { path: path.clone(), detail: e.to_string() };
     let mut stats = RecordStats::default();
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
+    let mut closed = Instant::now();
     for entry in rx {
         let t0 = Instant::now();
+        if entry.topic == "control" && t0.duration_since(closed) >= CHUNK_EVERY {
+            writer.flush().map_err(werr)?;
+            closed = t0;
+            stats.chunks_closed += 1;
+        }
         let Some(&channel_id) = channels.get(entry.topic) else {
             return Err(RecordError::Write { path, detail: format!("unknown topic {}", entry.topic) });
         };
@@ -254,6 +267,39 @@ mod tests {
         assert_eq!(h, h2);
         assert!(p.iter().zip(&p2).all(|(a, b)| a.to_bits() == b.to_bits()));
         assert!(parse_field_bytes(&[0u8; 31]).is_none());
+    }
+
+    /// What a SIGKILL of the coupler leaves: the file as it stands while the writer is still
+    /// open. Steps whose next `control` came after [`CHUNK_EVERY`] are in closed chunks and
+    /// read back; only the open chunk's messages are missing.
+    #[test]
+    fn a_recording_cut_while_open_reads_up_to_the_last_step_boundary() {
+        let dir = std::env::temp_dir().join(format!("bedload-open-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.mcap");
+        let rec = Recorder::start(&path, BTreeMap::new(), &["control", "fluid/fields"]).unwrap();
+        for step in 0..4u64 {
+            if step > 0 {
+                std::thread::sleep(CHUNK_EVERY + std::time::Duration::from_millis(20));
+            }
+            let data = format!("{{\"step\":{step}}}").into_bytes();
+            rec.record(Entry { topic: "control", sim_time: step as f64, data }).unwrap();
+            let h = FieldHeader { step, ..Default::default() };
+            rec.record(Entry { topic: "fluid/fields", sim_time: step as f64, data: field_bytes(&h, &[1.0; 64]) })
+                .unwrap();
+        }
+        // the writer has taken the last control message (closing the chunk of step 2) once
+        // the queue is empty; give it a moment, then take the file as a kill would leave it
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let open = std::fs::read(&path).unwrap();
+        let stats = rec.finish().unwrap();
+        assert_eq!(stats.chunks_closed, 3);
+        let cut = dir.join("cut.mcap");
+        std::fs::write(&cut, &open).unwrap();
+        let got = read_all(&cut).unwrap();
+        // steps 0-2 (control and fields each) are in closed chunks; step 3's are in the open one
+        assert_eq!(got.len(), 6, "{:?}", got.iter().map(|m| &m.0).collect::<Vec<_>>());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
