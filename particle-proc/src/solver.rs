@@ -1083,11 +1083,11 @@ impl Dem {
                 let j = j as usize;
                 let reach = 0.5 * (p.d[i] + p.d[j]);
                 let r1 = if interior { sub(p.x[j], xi) } else { min_image(xi, p.x[j], dom.lx, dom.ly) };
-                if g0 < 0.0 || dot(r1, r1) < reach * reach {
-                    if let Some(c) = self.law.impulse::<false>(&self.pair_of(i, j, row.start + m, r1), no_bodies, dt) {
-                        add_to(i, c.impulse);
-                        add_to(j, scale(c.impulse, -1.0));
-                    }
+                if (g0 < 0.0 || dot(r1, r1) < reach * reach)
+                    && let Some(c) = self.law.impulse::<false>(&self.pair_of(i, j, row.start + m, r1), no_bodies, dt)
+                {
+                    add_to(i, c.impulse);
+                    add_to(j, scale(c.impulse, -1.0));
                 }
             }
         }
