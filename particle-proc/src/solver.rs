@@ -473,6 +473,18 @@ fn accelerations(force: V3, torque: V3, fixed: bool, rotation: bool, k: &Inertia
     }
 }
 
+/// A particle's impulse and angular impulse over a step `dt`: the contacts' (`contact`,
+/// `turn`), the body force, and the trapezoidal hydrodynamic force and torque from the
+/// step's start (`HydroState`) to its end (`HydroForce`) when the model has them.
+#[inline(always)]
+fn step_impulses(k: &Inertia, hydro: Option<(&HydroState, &HydroForce)>, dt: f64, contact: V3, turn: V3) -> (V3, V3) {
+    let imp = add(contact, [0.0, 0.0, k.body * dt]);
+    match hydro {
+        Some((hs, h)) => (axpy(imp, 0.5 * dt, add(hs.fh, h.force)), axpy(turn, 0.5 * dt, add(hs.th, h.torque))),
+        None => (imp, turn),
+    }
+}
+
 /// What the closing passes do per particle: rotation, hydrodynamic terms, tangential or
 /// rolling contact terms.
 #[derive(Debug, Clone, Copy)]
@@ -1119,13 +1131,8 @@ impl Dem {
                     return;
                 }
                 let k = &this.kin[i];
-                let mut imp = add(this.normal_sums[i], [0.0, 0.0, k.body * dt]);
-                let mut ang = [0.0; 3];
-                if hydro_on {
-                    let hs = &this.hstate[i];
-                    imp = axpy(imp, 0.5 * dt, add(hs.fh, hydro[i].force));
-                    ang = scale(add(hs.th, hydro[i].torque), 0.5 * dt);
-                }
+                let h = hydro_on.then(|| (&this.hstate[i], &hydro[i]));
+                let (imp, ang) = step_impulses(k, h, dt, this.normal_sums[i], [0.0; 3]);
                 let w_mid = if rotation { axpy(w, 0.5 * k.inv_inertia, ang) } else { w };
                 *m = (axpy(v, 0.5 * k.inv_mass, imp), w_mid);
             })
@@ -1513,15 +1520,9 @@ impl Dem {
         let m = &self.cfg.model;
         let (c, tu) = unsafe { (&*out.acc.at(i), &*out.turns.at(i)) };
         let k = &self.kin[i];
-        let mut imp = add(c.impulse, [0.0, 0.0, k.body * dt]);
-        let mut ang = tu.ang_impulse;
         let hydro_on = m.hydrodynamic();
         let hs = unsafe { out.hstate.at(i) };
-        if hydro_on {
-            let h = &hydro[i];
-            imp = axpy(imp, 0.5 * dt, add(hs.fh, h.force));
-            ang = axpy(ang, 0.5 * dt, add(hs.th, h.torque));
-        }
+        let (imp, ang) = step_impulses(k, hydro_on.then(|| (&*hs, &hydro[i])), dt, c.impulse, tu.ang_impulse);
         let v_old = *v;
         *v = axpy(v_old, k.inv_mass, imp);
         if hydro_on {

@@ -292,7 +292,8 @@ impl Case {
             let (tau, rs, rms) = b.fluid.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN), |f| {
                 let mu = area_mean(g, &f[1]);
                 let u2: Vec<f64> = f[1].iter().map(|u| (u - mu) * (u - mu)).collect();
-                (area_mean(g, &f[0]), total_stress(g, f) - area_mean(g, &f[0]), area_mean(g, &u2).sqrt())
+                let tau = area_mean(g, &f[0]);
+                (tau, total_stress(g, f) - tau, area_mean(g, &u2).sqrt())
             });
             let _ = writeln!(
                 s,

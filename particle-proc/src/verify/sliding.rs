@@ -43,9 +43,8 @@ fn sliding_params(rotation: bool, steps: f64) -> (ParticleParams, f64) {
     (p, load)
 }
 
-/// The slip s(t) of the contact point, sampled every step for `t_end`, and the closed form's
-/// (s_∞, τ_s).
-fn slide(rotation: bool, steps: f64, t_end: f64) -> (Vec<(f64, f64)>, f64, f64) {
+/// The closed form's (s_∞, τ_s) of the sliding sphere (module doc).
+fn closed_form(rotation: bool, steps: f64) -> (f64, f64) {
     let (p, load) = sliding_params(rotation, steps);
     let cfg = p.validate().expect("valid sliding parameters");
     let d = cfg.d_p;
@@ -53,7 +52,15 @@ fn slide(rotation: bool, steps: f64, t_end: f64) -> (Vec<(f64, f64)>, f64, f64) 
     let inertia = 0.1 * m * d * d;
     let eta = 2.0 * damping_ratio(cfg.e_n_wall) * (cfg.k_c * m).sqrt();
     let c = 1.0 + if rotation { m * r * r / inertia } else { 0.0 };
-    let (s_inf, tau) = (load / (eta * c), m / (eta * c));
+    (load / (eta * c), m / (eta * c))
+}
+
+/// The slip s(t) of the contact point, sampled every step for `t_end`.
+fn slide(rotation: bool, steps: f64, t_end: f64) -> Vec<(f64, f64)> {
+    let (p, _) = sliding_params(rotation, steps);
+    let cfg = p.validate().expect("valid sliding parameters");
+    let d = cfg.d_p;
+    let r = 0.5 * d;
     let dt = cfg.dt;
     let f_n = volume(d) / (cfg.shields * d);
     let mut parts = Particles::default();
@@ -66,7 +73,7 @@ fn slide(rotation: bool, steps: f64, t_end: f64) -> (Vec<(f64, f64)>, f64, f64) 
         let (v, w) = (dem.particles().v[0], dem.particles().omega[0]);
         out.push((dem.time, v[0] - r * w[1]));
     }
-    (out, s_inf, tau)
+    out
 }
 
 /// Steady slip after 40 τ_s at 10, 20 and 40 steps per contact, with and without rotation
@@ -79,8 +86,8 @@ pub fn sliding_rows() -> Vec<Row> {
     for rotation in [false, true] {
         let name = if rotation { "sliding_rolling" } else { "sliding" };
         for steps in [10.0, 20.0, 40.0] {
-            let (_, s_inf, tau) = slide(rotation, steps, 0.0);
-            let (hist, _, _) = slide(rotation, steps, 40.0 * tau);
+            let (s_inf, tau) = closed_form(rotation, steps);
+            let hist = slide(rotation, steps, 40.0 * tau);
             let steady = hist.last().expect("samples").1;
             rows.push(Row::new(
                 format!("{name}_steps{steps}"),
@@ -94,8 +101,8 @@ pub fn sliding_rows() -> Vec<Row> {
         let errs: Vec<f64> = resolutions
             .iter()
             .map(|&steps| {
-                let (_, s_inf, tau) = slide(rotation, steps, 0.0);
-                let (hist, _, _) = slide(rotation, steps, 10.0 * tau);
+                let (s_inf, tau) = closed_form(rotation, steps);
+                let hist = slide(rotation, steps, 10.0 * tau);
                 hist.iter().map(|&(t, s)| (s - s_inf * (1.0 - (-t / tau).exp())).abs() / s_inf).fold(0.0, f64::max)
             })
             .collect();
