@@ -2,7 +2,7 @@
 //! numbers; `verify` and the tests compare them with the references.
 
 use crate::error::FluidError;
-use crate::params::{Domain, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
+use crate::params::{CoupledDilatation, Domain, FluidParams, Forcing, Initial, SolverKind, Splitting, WallBc};
 use crate::pcg::SolveReport;
 use crate::reference;
 use crate::solver::{FeedbackInput, FluidSolver, Vec3};
@@ -213,7 +213,7 @@ pub fn orr_sommerfeld_growth(order: usize, ex: usize, ez: usize, dt: f64, t1: f6
 /// zero mean momentum (the 1-D flow is irrotational, so the pressure balances the rest;
 /// C(t) from ⟨u⟩ = 0).
 pub fn divergence_constraint(order: usize, el: usize, dt: f64, t_end: f64) -> Result<(f64, f64), FluidError> {
-    let r = divergence_case(order, el, dt, t_end, Splitting::PnPn, SolverKind::Fdm)?;
+    let r = divergence_case(order, el, dt, t_end, Splitting::PnPn, SolverKind::Fdm, CoupledDilatation::BackwardEuler)?;
     Ok((r.div_exact, r.u_error))
 }
 
@@ -229,6 +229,10 @@ pub struct DivergenceReport {
     pub div_step: f64,
     /// max |u − u_exact| / max |u_exact| at t_end.
     pub u_error: f64,
+    /// ∂p/∂x and Du/Dt as the particles get them ([`FluidSolver::pressure_gradient`],
+    /// [`FluidSolver::material_acceleration`]) against the exact flow's, max-norm relative.
+    pub grad_p_error: f64,
+    pub du_dt_error: f64,
     /// The pressure solve: the largest iteration count and residual over the steps.
     pub pressure: SolveReport,
     /// Wall-clock seconds per step.
@@ -244,6 +248,7 @@ pub fn divergence_case(
     t_end: f64,
     splitting: Splitting,
     solver_kind: SolverKind,
+    coupled_dilatation: CoupledDilatation,
 ) -> Result<DivergenceReport, FluidError> {
     let a = 0.1;
     let p = FluidParams {
@@ -266,8 +271,10 @@ pub fn divergence_case(
         initial: Initial::Rest,
         splitting,
         solver: solver_kind,
+        coupled_dilatation,
         ..Default::default()
     };
+    let nu = 1.0 / p.domain.re_tau;
     let mut s = solver(p)?;
     let m = s.ops.mesh.clone();
     let n = m.n_nodes();
@@ -287,17 +294,42 @@ pub fn divergence_case(
     let seconds_per_step = clock.elapsed().as_secs_f64() / steps.max(1) as f64;
     let t = s.state.t;
     // C(t) = −a sin t ⟨cos x/φ⟩/⟨1/φ⟩ by the periodic trapezoid rule (spectral accuracy)
-    let nq = 4096;
-    let (mut s1, mut s2) = (0.0, 0.0);
-    for i in 0..nq {
-        let x = 2.0 * PI * i as f64 / nq as f64;
-        s1 += x.cos() / phi(x, t);
-        s2 += 1.0 / phi(x, t);
-    }
-    let c = a * t.sin() * s1 / s2;
-    let exact = m.sample(|x, _, _| (c - a * x.cos() * t.sin()) / phi(x, t));
+    let c_of = |t: f64| {
+        let nq = 4096;
+        let (mut s1, mut s2) = (0.0, 0.0);
+        for i in 0..nq {
+            let x = 2.0 * PI * i as f64 / nq as f64;
+            s1 += x.cos() / phi(x, t);
+            s2 += 1.0 / phi(x, t);
+        }
+        a * t.sin() * s1 / s2
+    };
+    let c = c_of(t);
+    let u_at = |x: f64, c: f64, t: f64| (c - a * x.cos() * t.sin()) / phi(x, t);
+    let exact = m.sample(|x, _, _| u_at(x, c, t));
     let uerr = s.state.u[0].iter().zip(&exact).map(|(u, e)| (u - e).abs()).fold(0.0, f64::max);
     let umax = exact.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    // Du/Dt = ∂u/∂t + u ∂u/∂x and ∂p/∂x = −Du/Dt + ν ∂²u/∂x² of the exact flow (central
+    // differences of step 1e-4: error ~1e-8, far below the temporal errors measured)
+    let e = 1e-4;
+    let (cm, cp) = (c_of(t - e), c_of(t + e));
+    let (mut dudt, mut gp) = (vec![0.0; n], vec![0.0; n]);
+    for q in 0..n {
+        let [x, _, _] = m.coords(q);
+        let u = u_at(x, c, t);
+        let ut = (u_at(x, cp, t + e) - u_at(x, cm, t - e)) / (2.0 * e);
+        let (ul, ur) = (u_at(x - e, c, t), u_at(x + e, c, t));
+        let ux = (ur - ul) / (2.0 * e);
+        let uxx = (ur - 2.0 * u + ul) / (e * e);
+        dudt[q] = ut + u * ux;
+        gp[q] = -dudt[q] + nu * uxx;
+    }
+    let rel = |a: &[f64], e: &[f64]| {
+        let d = a.iter().zip(e).map(|(a, e)| (a - e).abs()).fold(0.0, f64::max);
+        d / e.iter().map(|v| v.abs()).fold(0.0, f64::max)
+    };
+    let grad_p_error = rel(&s.pressure_gradient()[0], &gp);
+    let du_dt_error = rel(&s.material_acceleration()[0], &dudt);
     // Q from the exact φ_f and the computed u: −(∂φ/∂t + u ∂φ/∂x)/φ
     let qv: Vec<f64> = (0..n)
         .map(|p| {
@@ -313,6 +345,8 @@ pub fn divergence_case(
         div_exact: res / qmax,
         div_step: div_step / qmax,
         u_error: uerr / umax,
+        grad_p_error,
+        du_dt_error,
         pressure,
         seconds_per_step,
     })

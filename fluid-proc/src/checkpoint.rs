@@ -72,6 +72,7 @@ impl FluidSolver {
         }
         w.u64(st.phi_hist.len() as u64);
         st.phi_hist.iter().for_each(|v| w.f64s(v));
+        w.f64s(&st.chi);
         w.0
     }
 
@@ -116,6 +117,12 @@ impl FluidSolver {
             return Err(FluidError::Checkpoint(format!("phi history of {len} fields for BDF{k}")));
         }
         let phi_hist = (0..len).map(|_| r.f64s(Some(n))).collect::<Result<Vec<_>, _>>()?;
+        // χ (State::chi): absent in checkpoints written before it existed, which restore as
+        // a zero χ (the first coupled step sets it)
+        let chi = if r.0.is_empty() { vec![] } else { r.f64s(None)? };
+        if !(chi.is_empty() || chi.len() == n) {
+            return Err(FluidError::Checkpoint(format!("χ of {} values where the mesh has {n}", chi.len())));
+        }
         if !r.0.is_empty() {
             return Err(FluidError::Checkpoint(format!("{} trailing bytes", r.0.len())));
         }
@@ -124,7 +131,7 @@ impl FluidSolver {
         if t_hist.len() != u_hist.len() || conv_hist.len() != u_hist.len() {
             return Err(FluidError::Checkpoint("inconsistent history lengths".into()));
         }
-        self.state = State { step, t, u, p, u_hist, conv_hist, t_hist, phi_hist, g_eff: [g[0], g[1], g[2]] };
+        self.state = State { step, t, u, p, u_hist, conv_hist, t_hist, phi_hist, chi, g_eff: [g[0], g[1], g[2]] };
         Ok(())
     }
 }

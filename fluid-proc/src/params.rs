@@ -22,6 +22,20 @@ pub enum WallBc {
     FreeSlip,
 }
 
+/// How the time derivative of the imposed dilatation Q (eq. 42) enters the pressure
+/// gradient and Du/Dt sent to the particles ([`crate::solver::FluidSolver::pressure_gradient`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CoupledDilatation {
+    /// Backward Euler, (Q^{n+1} − Q^n)/Δt: first order, and the weakest response of the BDF
+    /// family to a mode alternating from step to step (2/Δt; BDF2 4/Δt, BDF3 6.7/Δt). The default: with the one-step lag of the partitioned coupling, BDF3's
+    /// response to a packed bed's collective motion exceeds the particles' inertia and the
+    /// released bed blows up (the lagged added-mass instability, docs/physics.md §5.2, D22).
+    BackwardEuler,
+    /// The fluid's own BDFk (the pressure of the projection, unchanged).
+    Bdf,
+}
+
 /// Velocity–pressure splitting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -121,6 +135,9 @@ pub struct FluidParams {
     /// weights of k > 1 make particle-coupled packed beds blow up in a few tens of steps;
     /// k > 1 is for smooth prescribed φ_f (temporal convergence studies).
     pub source_order: usize,
+    /// The dilatation's time derivative in ∇p and Du/Dt as the particles get them (default
+    /// backward_euler; the fluid's own velocity is the same either way).
+    pub coupled_dilatation: CoupledDilatation,
     /// Splitting (default pn_pn).
     pub splitting: Splitting,
     /// 3/2 over-integration of the convective term (default true).
@@ -155,6 +172,7 @@ impl Default for FluidParams {
             top: WallBc::FreeSlip,
             bdf_order: 3,
             source_order: 1,
+            coupled_dilatation: CoupledDilatation::BackwardEuler,
             splitting: Splitting::PnPn,
             dealias: true,
             solver: SolverKind::Fdm,

@@ -29,7 +29,7 @@ use crate::dealias::Dealias;
 use crate::error::FluidError;
 use crate::fdm::{Fdm, ZDirichlet};
 use crate::ops::Ops;
-use crate::params::{FluidConfig, Forcing, SolverKind, Splitting, WallBc};
+use crate::params::{CoupledDilatation, FluidConfig, Forcing, SolverKind, Splitting, WallBc};
 use crate::pcg::{self, SolveReport};
 use crate::pnpn2::PnPn2;
 use rayon::prelude::*;
@@ -84,6 +84,10 @@ pub struct State {
     pub t_hist: Vec<f64>,
     /// φ_f^n, φ_f^{n−1}, … (two-way coupling only).
     pub phi_hist: Vec<Vec<f64>>,
+    /// χ of the last step: p + χ is the pressure whose response to the imposed dilatation
+    /// is backward Euler's ([`CoupledDilatation`]); empty when it is zero (one-way, BDF1,
+    /// or `coupled_dilatation = bdf`).
+    pub chi: Vec<f64>,
     /// The driving force G of the last step.
     pub g_eff: [f64; 3],
 }
@@ -175,6 +179,7 @@ impl FluidSolver {
             conv_hist: vec![],
             t_hist: vec![],
             phi_hist: vec![],
+            chi: vec![],
             g_eff,
         };
         let mut s = Self {
@@ -497,6 +502,12 @@ impl FluidSolver {
         } else {
             self.pn_pn2(c[0], &fstar, &h, ustar, q.as_deref(), &mut tmp)
         };
+        let chi = match q.as_deref() {
+            Some(q) if k > 1 && self.cfg.params.coupled_dilatation == CoupledDilatation::BackwardEuler => {
+                self.euler_dilatation(c[0], dt, &u_old, &h, q, &mut tmp)
+            }
+            _ => vec![],
+        };
 
         // constant flow rate: add δ u_G with δ fixing the bulk velocity
         let mut g_eff = self.state.g_eff;
@@ -532,6 +543,7 @@ impl FluidSolver {
             st.phi_hist.insert(0, cp.phi_f.to_vec());
             st.phi_hist.truncate(kmax);
         }
+        st.chi = chi;
         st.t = t_new;
         st.step += 1;
         st.g_eff = g_eff;
@@ -574,6 +586,27 @@ impl FluidSolver {
     /// PN–PN (module notes, steps 2–3): the pressure Poisson problem with the high-order
     /// Neumann condition, then the velocity Helmholtz problems. `ustar` is the EXTk velocity
     /// (its storage is reused for u^n).
+    /// χ with K χ = (∇v, u^n/Δt − H) + (1/Δt − c_0)(v, Q) (`u` = u^n), K the Neumann Laplacian of the
+    /// pressure solve and H = −Σ_j c_j u^{n+1−j} the BDFk history: p + χ is the pressure of
+    /// the same step had the dilatation's time derivative been backward Euler's,
+    /// (Q^{n+1} − Q^n)/Δt, instead of BDFk's, c_0 Q^{n+1} + Σ_j c_j ∇·u^{n+1−j}
+    /// ([`CoupledDilatation`]). The velocity does not depend on it.
+    fn euler_dilatation(&self, c0: f64, dt: f64, u: &Vec3, h: &Vec3, q: &[f64], tmp: &mut [f64]) -> Vec<f64> {
+        let n = self.n();
+        let mut v = zeros3(n);
+        for d in 0..3 {
+            v[d].par_iter_mut().zip(u[d].par_iter().zip(h[d].par_iter())).for_each(|(v, (u, h))| *v = u / dt - h);
+        }
+        let mut rhs = vec![0.0; n];
+        self.ops.weak_div(&v, &mut rhs, tmp);
+        let mut wq = q.to_vec();
+        self.ops.mul_mass(&mut wq, None);
+        axpy(&mut rhs, 1.0 / dt - c0, &wq);
+        let mut chi = vec![0.0; n];
+        self.helmholtz_solve([false, false], &mut rhs, 0.0, 1.0, &mut chi, tmp);
+        chi
+    }
+
     fn pn_pn(
         &mut self,
         c: &[f64],
@@ -778,11 +811,16 @@ impl FluidSolver {
         self.cfg.nu * s / (ax[0].length() * ax[1].length())
     }
 
-    /// ∇p at the nodes (the periodic pressure, without the imposed G). PN–PN−2: the
-    /// derivative of each element's P_{N−2} pressure at the GLL nodes, averaged with the
+    /// ∇p at the nodes as the particles get it (eq. 8): the periodic pressure without the
+    /// imposed G, plus ∇χ of a coupled step ([`State::chi`], [`CoupledDilatation`]). PN–PN−2:
+    /// the derivative of each element's P_{N−2} pressure at the GLL nodes, averaged with the
     /// GLL weights at shared nodes ([`PnPn2::gradient`]).
     pub fn pressure_gradient(&self) -> Vec3 {
-        self.install(|| self.grad_p())
+        self.install(|| {
+            let mut g = self.grad_p();
+            self.add_grad_chi(&mut g, 1.0);
+            g
+        })
     }
 
     fn grad_p(&self) -> Vec3 {
@@ -796,6 +834,18 @@ impl FluidSolver {
         }
     }
 
+    /// g += a ∇χ (nothing when χ is zero).
+    fn add_grad_chi(&self, g: &mut Vec3, a: f64) {
+        if self.state.chi.is_empty() {
+            return;
+        }
+        let mut gc = zeros3(self.n());
+        self.ops.grad(&self.state.chi, &mut gc);
+        for d in 0..3 {
+            axpy(&mut g[d], a, &gc[d]);
+        }
+    }
+
     /// ω = ∇×u at the nodes.
     pub fn vorticity(&self) -> Vec3 {
         let mut w = zeros3(self.n());
@@ -804,8 +854,10 @@ impl FluidSolver {
         w
     }
 
-    /// Du/Dt = ∂u/∂t + (u·∇)u at t_n, ∂u/∂t by the BDF formula on the stored history;
-    /// before the first step, from the momentum equation: Du/Dt = G − ∇p − ν∇×∇×u.
+    /// Du/Dt = ∂u/∂t + (u·∇)u at t_n as the particles get it (eq. 21), ∂u/∂t by the BDF
+    /// formula on the stored history minus ∇χ of a coupled step (the dilatational part by
+    /// backward Euler, [`CoupledDilatation`]); before the first step, from the momentum
+    /// equation: Du/Dt = G − ∇p − ν∇×∇×u.
     pub fn material_acceleration(&self) -> Vec3 {
         self.install(|| {
             let st = &self.state;
@@ -834,6 +886,7 @@ impl FluidSolver {
                         axpy(&mut a[d], c[j + 1], &st.u_hist[j][d]);
                     }
                 }
+                self.add_grad_chi(&mut a, -1.0);
             }
             a
         })

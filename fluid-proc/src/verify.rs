@@ -5,7 +5,7 @@
 use crate::cases::{self, Flow2d, fitted_slope, linear_slope};
 use crate::error::FluidError;
 use crate::params::Splitting::{PnPn, PnPn2};
-use crate::params::{SolverKind, WallBc};
+use crate::params::{CoupledDilatation, SolverKind, WallBc};
 use crate::reference::OS_GROWTH;
 
 pub use schemas::verify::Row;
@@ -106,7 +106,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
     // inverse of E as preconditioner (its start already meets the tolerance: 0 PCG
     // iterations, ≤ 1 allowed) and with Jacobi on diag(E) (a shorter run: 20 steps); the
     // velocity error is spectral as for PN–PN.
-    let r = cases::divergence_case(12, 2, 0.01, 1.0, PnPn2, SolverKind::Fdm)?;
+    let r = cases::divergence_case(12, 2, 0.01, 1.0, PnPn2, SolverKind::Fdm, CoupledDilatation::BackwardEuler)?;
     let case = "divergence_phi_pn_pn2";
     push(
         Row::new(
@@ -126,7 +126,7 @@ pub fn run(mut report: impl FnMut(&Row)) -> Result<Vec<Row>, FluidError> {
         &mut rows,
     );
     push(Row::new(case, "max |u - u_exact| / max |u_exact|, N=12", r.u_error, 0.0, 1e-6), &mut rows);
-    let j = cases::divergence_case(12, 2, 0.01, 0.2, PnPn2, SolverKind::Pcg)?;
+    let j = cases::divergence_case(12, 2, 0.01, 0.2, PnPn2, SolverKind::Pcg, CoupledDilatation::BackwardEuler)?;
     push(
         Row::new(
             case,

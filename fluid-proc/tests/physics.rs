@@ -2,7 +2,7 @@
 //! (SEM)"). Each test prints its table; tolerances are justified where they are set.
 
 use fluid_proc::cases::{self, Flow2d, fitted_slope};
-use fluid_proc::params::{SolverKind, Splitting, WallBc};
+use fluid_proc::params::{CoupledDilatation, SolverKind, Splitting, WallBc};
 use fluid_proc::reference::OS_GROWTH;
 
 /// The parabola lies in the discrete space for N ≥ 2: steady error at round-off
@@ -78,7 +78,8 @@ fn pn_pn2_laminar_channels_and_taylor_green() {
 fn pn_pn2_divergence_holds_to_the_solver_tolerance() {
     let mut last = 1.0;
     for (n, kind) in [(6, SolverKind::Pcg), (6, SolverKind::Fdm), (9, SolverKind::Fdm), (12, SolverKind::Fdm)] {
-        let r = cases::divergence_case(n, 2, 0.01, 1.0, Splitting::PnPn2, kind).unwrap();
+        let r =
+            cases::divergence_case(n, 2, 0.01, 1.0, Splitting::PnPn2, kind, CoupledDilatation::BackwardEuler).unwrap();
         println!("N = {n:>2} {kind:?}: {r:?}");
         assert!(r.div_step <= 1e-9 && r.pressure.residual <= 1e-10, "{r:?}");
         match kind {
@@ -188,4 +189,34 @@ fn variable_step_bdf3_keeps_third_order() {
     let slope = fitted_slope(&hs, &errs);
     println!("variable-step BDF3: errors {errs:?}, slope {slope:.3}");
     assert!((slope - 3.0).abs() < 0.3, "{errs:?}");
+}
+
+/// The pressure gradient and Du/Dt sent to the particles on the manufactured φ_f case
+/// (eq. 42, N = 12, Δt = 0.04, 0.02, 0.01 to t = 1): with `coupled_dilatation =
+/// backward_euler` (the default) they converge at first order in Δt (fitted slope 1 ± 0.25),
+/// with `bdf` at the fluid's higher order (slope > 2); the velocity is the same bit for bit.
+#[test]
+fn coupled_pressure_converges_at_the_chosen_order() {
+    let dts = [0.04, 0.02, 0.01];
+    let run = |d| dts.map(|dt| cases::divergence_case(12, 2, dt, 1.0, Splitting::PnPn, SolverKind::Fdm, d).unwrap());
+    let (be, bdf) = (run(CoupledDilatation::BackwardEuler), run(CoupledDilatation::Bdf));
+    for (name, r) in [("backward Euler", &be), ("BDF3", &bdf)] {
+        let gp: Vec<f64> = r.iter().map(|r| r.grad_p_error).collect();
+        let a: Vec<f64> = r.iter().map(|r| r.du_dt_error).collect();
+        println!(
+            "{name}: grad p {gp:?} slope {:.3}; Du/Dt {a:?} slope {:.3}",
+            fitted_slope(&dts, &gp),
+            fitted_slope(&dts, &a)
+        );
+    }
+    for (b, k) in be.iter().zip(&bdf) {
+        assert_eq!((b.u_error, b.div_step), (k.u_error, k.div_step), "the velocity depends on the option");
+    }
+    let slope = |r: &[cases::DivergenceReport; 3], f: fn(&cases::DivergenceReport) -> f64| {
+        fitted_slope(&dts, &r.iter().map(f).collect::<Vec<_>>())
+    };
+    for f in [|r: &cases::DivergenceReport| r.grad_p_error, |r: &cases::DivergenceReport| r.du_dt_error] {
+        assert!((slope(&be, f) - 1.0).abs() < 0.25, "backward Euler slope {}", slope(&be, f));
+        assert!(slope(&bdf, f) > 2.0, "BDF slope {}", slope(&bdf, f));
+    }
 }
