@@ -151,6 +151,27 @@ fn restart_matches(name: &str, body: String, streams: &[&str]) {
     }
 }
 
+/// A damaged checkpoint stops the restart with the file and the cause on stderr (not a bare
+/// exit status).
+#[test]
+fn a_truncated_checkpoint_is_reported_with_its_cause() {
+    let dir = scratch("bad-ckpt");
+    let scene = write(&dir, "scene.toml", &(sem_tracer_scene(20) + "\n[record]\ncheckpoint_every = 10\n"));
+    let full = dir.join("full");
+    let o = run_coupler(&["run", scene.to_str().unwrap(), "--out", full.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let ckpt = full.join("checkpoints");
+    let f = ckpt.join("fluid-00000010.ckpt");
+    let bytes = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
+    let (s, c) = (scene.to_str().unwrap(), ckpt.to_str().unwrap());
+    let part = dir.join("part");
+    let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(t.contains("fluid-00000010.ckpt") && t.contains("truncated"), "{t}");
+}
+
 #[test]
 fn restart_from_a_checkpoint_continues_bit_for_bit() {
     restart_matches("restart-tracers", tracer_scene(30, "sequential", 0.02), &["particle/state", "fluid/fields"]);

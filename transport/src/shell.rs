@@ -55,7 +55,10 @@ pub fn run(args: &ServeArgs, solver: &mut dyn CoupledSolver, scene_text: &str) -
     if let Some(path) = &args.restore {
         let bytes = std::fs::read(path)
             .map_err(|e| TransportError::Protocol { what: format!("reading checkpoint {}: {e}", path.display()) })?;
-        solver.restore(&bytes).map_err(|error| TransportError::Solver { role: solver.role(), error })?;
+        // not a `Solver` error: the status stream that reports those does not exist yet
+        solver.restore(&bytes).map_err(|error| TransportError::Protocol {
+            what: format!("restoring checkpoint {}: {}", path.display(), error.message),
+        })?;
     }
     let opts = ServeOptions {
         prefix: RunPrefix::parse(&args.prefix)?,
