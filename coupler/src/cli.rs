@@ -187,9 +187,12 @@ pub fn main() -> ExitCode {
             l.until = until;
             let summary = handshake::run(&scene, &out, &l, !quiet)?;
             let p = &summary.per_step;
+            let span = match summary.from_step {
+                0 => format!("{} steps", summary.steps),
+                f => format!("steps {f} to {} ({})", summary.steps, summary.steps.saturating_sub(f)),
+            };
             println!(
-                "{} steps in {:.2} s ({:.3} ms/step: fluid {:.3}, particle {:.3}, coupling {:.3}, recording {:.3}); wrote {}",
-                summary.steps,
+                "{span} in {:.2} s ({:.3} ms/step: fluid {:.3}, particle {:.3}, coupling {:.3}, recording {:.3}); wrote {}",
                 summary.totals.wall,
                 1e3 * p.wall,
                 1e3 * p.fluid,

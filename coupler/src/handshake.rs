@@ -58,7 +58,10 @@ impl Timing {
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Summary {
+    /// The last step completed (a restarted leg counts from `from_step`).
     pub steps: u64,
+    /// The step the run started from (0, or `--from` of a restart).
+    pub from_step: u64,
     pub simulated_time: f64,
     pub scheme: String,
     pub roles: Vec<String>,
@@ -189,7 +192,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         timing: Timing::default(),
         last_status: BTreeMap::new(),
         progress,
-        steps_done: 0,
+        steps_done: launch.restart.as_ref().map_or(0, |r| r.1),
         start: launch.restart.as_ref().map_or(0, |r| r.1),
         launch_until: launch.until,
     };
@@ -211,6 +214,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     let record = recorder.finish()?;
     let summary = Summary {
         steps: steps_done,
+        from_step: start,
         simulated_time: steps_done as f64 * scene.run.dt,
         scheme: format!("{:?}", scene.run.scheme).to_lowercase(),
         roles: roles.iter().map(|r| r.name().to_string()).collect(),
@@ -347,6 +351,8 @@ impl Driver<'_> {
                 CouplingScheme::Parallel => fluid.max(particle),
             };
             self.timing.coupling += (wall - solvers - (self.timing.recording - before.2)).max(0.0);
+            // per step, so that a run stopped by an error still reports its loop time
+            self.timing.wall += wall;
             if self.progress && (last_print.elapsed() > Duration::from_secs(1) || step + 1 == steps) {
                 last_print = Instant::now();
                 let rate = (step + 1 - start) as f64 / started.elapsed().as_secs_f64();
@@ -355,7 +361,6 @@ impl Driver<'_> {
                 eprintln!("step {:>7}/{steps}  t = {t:.5}  {rate:.1} steps/s  ETA {eta:.0} s", step + 1);
             }
         }
-        self.timing.wall = started.elapsed().as_secs_f64();
         self.send(self.control(Command::Stop, all, steps, steps))?;
         self.await_status(all, StatusKind::Stopped, steps)?;
         Ok(steps)
