@@ -184,6 +184,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
     }
 
+    let start = launch.restart.as_ref().map_or(0, |r| r.1);
     let mut c = Driver {
         scene,
         plane,
@@ -192,8 +193,8 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         timing: Timing::default(),
         last_status: BTreeMap::new(),
         progress,
-        steps_done: launch.restart.as_ref().map_or(0, |r| r.1),
-        start: launch.restart.as_ref().map_or(0, |r| r.1),
+        steps_done: start,
+        start,
         launch_until: launch.until,
     };
     let mut result = c.drive();

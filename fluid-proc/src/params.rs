@@ -28,9 +28,10 @@ pub enum WallBc {
 #[serde(rename_all = "snake_case")]
 pub enum CoupledDilatation {
     /// Backward Euler, (Q^{n+1} − Q^n)/Δt: first order, and the weakest response of the BDF
-    /// family to a mode alternating from step to step (2/Δt; BDF2 4/Δt, BDF3 6.7/Δt). The default: with the one-step lag of the partitioned coupling, BDF3's
-    /// response to a packed bed's collective motion exceeds the particles' inertia and the
-    /// released bed blows up (the lagged added-mass instability, docs/physics.md §5.2, D22).
+    /// family to a mode alternating from step to step (2/Δt; BDF2 4/Δt, BDF3 6.7/Δt). The
+    /// default: with the one-step lag of the partitioned coupling, BDF3's response to a
+    /// packed bed's collective motion exceeds the particles' inertia and the released bed
+    /// blows up (the lagged added-mass instability, docs/physics.md §5.2, D22).
     BackwardEuler,
     /// The fluid's own BDFk (the pressure of the projection, unchanged).
     Bdf,

@@ -583,11 +583,8 @@ impl FluidSolver {
         })
     }
 
-    /// PN–PN (module notes, steps 2–3): the pressure Poisson problem with the high-order
-    /// Neumann condition, then the velocity Helmholtz problems. `ustar` is the EXTk velocity
-    /// (its storage is reused for u^n).
-    /// χ with K χ = (∇v, u^n/Δt − H) + (1/Δt − c_0)(v, Q) (`u` = u^n), K the Neumann Laplacian of the
-    /// pressure solve and H = −Σ_j c_j u^{n+1−j} the BDFk history: p + χ is the pressure of
+    /// χ with K χ = (∇v, u^n/Δt − H) + (1/Δt − c_0)(v, Q) (`u` = u^n), K the Neumann
+    /// Laplacian of the pressure solve and H = −Σ_j c_j u^{n+1−j} the BDFk history: p + χ is the pressure of
     /// the same step had the dilatation's time derivative been backward Euler's,
     /// (Q^{n+1} − Q^n)/Δt, instead of BDFk's, c_0 Q^{n+1} + Σ_j c_j ∇·u^{n+1−j}
     /// ([`CoupledDilatation`]). The velocity does not depend on it.
@@ -607,6 +604,9 @@ impl FluidSolver {
         chi
     }
 
+    /// PN–PN (module notes, steps 2–3): the pressure Poisson problem with the high-order
+    /// Neumann condition, then the velocity Helmholtz problems. `ustar` is the EXTk velocity
+    /// (its storage is reused for u^n).
     fn pn_pn(
         &mut self,
         c: &[f64],
