@@ -116,6 +116,13 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Rewrite a recording cut short (a killed coupler) or damaged into a valid MCAP file with
+    /// every message before the damage; says where the damage is and how many steps it kept.
+    Recover {
+        recording: PathBuf,
+        /// Output file (default: RECORDING with the extension `recovered.mcap`).
+        out: Option<PathBuf>,
+    },
     /// Serve one solver role of a run (started by `coupler run`; not for direct use).
     Serve(transport::shell::ServeArgs),
 }
@@ -260,6 +267,27 @@ pub fn main() -> ExitCode {
                 }
                 Some(d) => anyhow::bail!("{d}"),
             }
+        })(),
+        Cmd::Recover { recording, out } => (|| {
+            let out = out.unwrap_or_else(|| recording.with_extension("recovered.mcap"));
+            let r = crate::record::recover(&recording, &out)?;
+            let Some(d) = &r.damage else {
+                println!("{} is intact ({} messages): nothing to recover", recording.display(), r.messages);
+                return Ok(());
+            };
+            let steps = match r.steps {
+                Some((a, b)) => format!("the advances from step {a} to step {} ({} steps)", b + 1, b - a + 1),
+                None => "no complete step".into(),
+            };
+            println!(
+                "{}: damaged at byte {}: {}\nkept {} messages, {steps}; wrote {}",
+                recording.display(),
+                d.offset,
+                d.cause,
+                r.messages,
+                out.display()
+            );
+            Ok(())
         })(),
         Cmd::Serve(args) => serve(&args),
     };

@@ -58,6 +58,8 @@ impl Timing {
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Summary {
+    /// `running` (written at each checkpoint), `complete` or `failed`.
+    pub state: String,
     /// The last step completed (a restarted leg counts from `from_step`).
     pub steps: u64,
     /// The step the run started from (0, or `--from` of a restart).
@@ -67,7 +69,9 @@ pub struct Summary {
     pub roles: Vec<String>,
     pub totals: Timing,
     pub per_step: Timing,
-    pub record: RecordStats,
+    /// What the recorder wrote (once the recording is closed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<RecordStats>,
     /// Diagnostics of each solver's last completed step.
     pub last_status: BTreeMap<String, Vec<f64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -131,6 +135,10 @@ struct Driver<'a> {
     start: u64,
     /// Last step of this leg (`Launch::until`).
     launch_until: Option<u64>,
+    /// The run's output directory (summary.json).
+    out: PathBuf,
+    /// Started with the run (set-up time).
+    clock: Instant,
 }
 
 /// Runs a scene: spawns the solvers, drives the handshake, records to `out/run.mcap`,
@@ -140,6 +148,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     let io = |what: &str, e: std::io::Error| RunError::Io(format!("{what}: {e}"));
     let clock = Instant::now();
     std::fs::create_dir_all(out).map_err(|e| io(&format!("create {}", out.display()), e))?;
+    let _lock = lock_out(out)?;
     let scene_path = out.join("scene.toml");
     std::fs::write(&scene_path, scene.to_toml()).map_err(|e| io("write the effective scene", e))?;
     let prefix = RunPrefix::unique();
@@ -196,6 +205,8 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         steps_done: start,
         start,
         launch_until: launch.until,
+        out: out.to_path_buf(),
+        clock,
     };
     let mut result = c.drive();
     if let Err(e) = &result {
@@ -206,31 +217,79 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             result = Err(RunError::Io(problems.join("; ")));
         }
     }
-    let Driver { recorder, mut timing, last_status, steps_done, plane, streams: subs, start, .. } = c;
-    drop((plane, subs));
+    let record = c.recorder.close()?;
+    let summary = c.summary(Some(record), result.as_ref().err());
+    c.write_summary(&summary)?;
+    drop(c);
     if let Err(e) = prefix.clean_up() {
         eprintln!("coupler: warning: {e}");
     }
-    timing.setup = clock.elapsed().as_secs_f64() - timing.wall;
-    let record = recorder.finish()?;
-    let summary = Summary {
-        steps: steps_done,
-        from_step: start,
-        simulated_time: steps_done as f64 * scene.run.dt,
-        scheme: format!("{:?}", scene.run.scheme).to_lowercase(),
-        roles: roles.iter().map(|r| r.name().to_string()).collect(),
-        per_step: timing.per_step(steps_done.saturating_sub(start)),
-        totals: timing,
-        record,
-        last_status,
-        error: result.as_ref().err().map(|e| e.to_string()),
-    };
-    let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    std::fs::write(out.join("summary.json"), json).map_err(|e| io("write summary.json", e))?;
     result.map(|_| summary)
 }
 
+/// Takes `out/run.lock` for the run's lifetime: a second run into the same directory is
+/// refused while the first lives. The lock is the OS's (flock), so a killed run leaves none
+/// behind; the file holds the holder's pid for the message.
+fn lock_out(out: &Path) -> Result<std::fs::File, RunError> {
+    use std::io::{Read, Seek, Write};
+    let path = out.join("run.lock");
+    let io = |e: std::io::Error| RunError::Io(format!("lock {}: {e}", path.display()));
+    let mut f =
+        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut holder = String::new();
+            let _ = f.read_to_string(&mut holder);
+            return Err(RunError::Io(format!(
+                "--out {} is in use by a live run (pid {}): choose another --out or wait for it to end",
+                out.display(),
+                holder.trim()
+            )));
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+    }
+    f.set_len(0).map_err(io)?;
+    f.rewind().map_err(io)?;
+    write!(f, "{}", std::process::id()).map_err(io)?;
+    Ok(f)
+}
+
 impl Driver<'_> {
+    /// The summary as it stands: `record` once the recording is closed (`None` while the run
+    /// goes), `state` running, complete or failed.
+    fn summary(&self, record: Option<RecordStats>, error: Option<&RunError>) -> Summary {
+        let mut totals = self.timing.clone();
+        totals.setup = self.clock.elapsed().as_secs_f64() - totals.wall;
+        let state = match (error, &record) {
+            (Some(_), _) => "failed",
+            (None, None) => "running",
+            (None, Some(_)) => "complete",
+        };
+        Summary {
+            state: state.into(),
+            steps: self.steps_done,
+            from_step: self.start,
+            simulated_time: self.steps_done as f64 * self.scene.run.dt,
+            scheme: format!("{:?}", self.scene.run.scheme).to_lowercase(),
+            roles: roles(self.scene).iter().map(|r| r.name().to_string()).collect(),
+            per_step: totals.per_step(self.steps_done.saturating_sub(self.start)),
+            totals,
+            record,
+            last_status: self.last_status.clone(),
+            error: error.map(|e| e.to_string()),
+        }
+    }
+
+    /// Writes `out/summary.json` (through a temporary file: a reader never sees half of it).
+    fn write_summary(&self, summary: &Summary) -> Result<(), RunError> {
+        let json = serde_json::to_string_pretty(summary).expect("summary serialises");
+        let (tmp, path) = (self.out.join("summary.json.tmp"), self.out.join("summary.json"));
+        std::fs::write(&tmp, json)
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .map_err(|e| RunError::Io(format!("write {}: {e}", path.display())))
+    }
+
     fn control(&self, command: Command, targets: u32, step: u64, input_step: u64) -> Control {
         let out_step = if command == Command::Advance { step + 1 } else { step };
         Control {
@@ -344,6 +403,8 @@ impl Driver<'_> {
             if every > 0 && (step + 1) % every == 0 || release == Some(step + 1) || leg_end {
                 self.send(self.control(Command::Checkpoint, all, step + 1, step + 1))?;
                 self.await_status(all, StatusKind::Done, step + 1)?;
+                // the summary follows the checkpoints: a killed run leaves one as recent
+                self.write_summary(&self.summary(None, None))?;
             }
             let wall = t0.elapsed().as_secs_f64();
             let (fluid, particle) = (self.timing.fluid - before.0, self.timing.particle - before.1);

@@ -26,19 +26,22 @@ fn bad(value: impl std::fmt::Display, allowed: impl Into<String>) -> ParamError 
 pub fn read(path: &Path, step: Option<u64>) -> Result<RecordedVelocity, ParamError> {
     let shown = path.display();
     let bytes = std::fs::read(path).map_err(|e| bad(format!("{shown}: {e}"), "a readable recording"))?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| bad(format!("{shown}: {e}"), "an MCAP recording of a run"))?;
+    let scanned = crate::scan::scan(&bytes);
+    if let Some(d) = &scanned.damage {
+        return Err(bad(
+            format!("{shown}: damaged at byte {} of {}: {}", d.offset, scanned.len, d.cause),
+            "an intact recording (`coupler recover` writes the intact part of a damaged one to a new file)",
+        ));
+    }
     let mut grid = None;
     let mut found: Option<(u64, f64, [Vec<f64>; 3])> = None;
     let mut last_step = None;
-    for m in stream {
-        // a recording cut short ends in a partial record: what came before it stands
-        let Ok(m) = m else { break };
-        let topic = m.channel.topic.as_str();
+    for m in &scanned.messages {
+        let topic = scanned.topic(m);
         if topic != "fluid/grid" && topic != "fluid/fields" {
             continue;
         }
-        let (h, payload) = parse_field_bytes(&m.data)
+        let (h, payload) = parse_field_bytes(m.data)
             .ok_or_else(|| bad(format!("{shown}: a malformed {topic} sample"), "a run's recording"))?;
         if topic == "fluid/grid" {
             grid = Some(

@@ -10,6 +10,7 @@ pub mod plane;
 pub mod post;
 pub mod record;
 pub mod replay;
+pub mod scan;
 pub mod scene;
 pub mod solvers;
 pub mod supervise;

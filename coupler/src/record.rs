@@ -5,6 +5,7 @@
 //! streams are `bedload.fields.v1`: the 32-byte [`FieldHeader`] then the f64 payload, both
 //! little-endian. Log time is simulated time (ns), publish time wall clock (ns since epoch).
 
+use crate::scan::{Damage, Scan, scan};
 use schemas::wire::FieldHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -27,6 +28,11 @@ pub const JSON_TOPICS: [&str; 3] = ["control", "status/fluid", "status/particle"
 pub enum RecordError {
     #[error("recording {path}: {detail}")]
     Write { path: String, detail: String },
+    #[error(
+        "recording {path} is damaged at byte {offset} of {len}: {cause}; {intact} (`coupler recover {path}` \
+         writes them to a valid file)"
+    )]
+    Damaged { path: String, offset: u64, len: u64, cause: String, intact: String },
     #[error("the recorder thread is gone")]
     Gone,
 }
@@ -92,7 +98,7 @@ pub struct RecordStats {
     pub bytes: u64,
     /// Seconds the writer thread spent writing.
     pub write_seconds: f64,
-    /// Chunks closed at step boundaries before the end ([`CHUNK_EVERY`]).
+    /// Chunks closed at step boundaries before the end (one per step: see [`write_loop`]).
     pub chunks_closed: u64,
 }
 
@@ -108,10 +114,11 @@ pub struct Recorder {
 /// measured as recording time).
 const QUEUE: usize = 8;
 
-/// The open chunk is closed and handed to the OS at the first step boundary (a `control`
-/// message) after this much wall time: a coupler killed with SIGKILL leaves a file that a
-/// streaming reader reads up to that point, so it loses at most this long plus one step.
-const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_millis(200);
+/// How recordings are written: chunked, uncompressed (the field streams do not compress and
+/// the scanner needs no decompressor), the `bedload` profile.
+fn write_options() -> mcap::WriteOptions {
+    mcap::WriteOptions::new().compression(None).chunk_size(Some(4 << 20)).profile("bedload")
+}
 
 impl Recorder {
     /// Starts the writer thread on `path`, with `metadata` as the `bedload` metadata record.
@@ -123,8 +130,7 @@ impl Recorder {
         let werr =
             |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
         let file = File::create(path).map_err(|e| werr(&e))?;
-        let options = mcap::WriteOptions::new().compression(None).chunk_size(Some(4 << 20)).profile("bedload");
-        let mut writer = options.create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
+        let mut writer = write_options().create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
         writer.write_metadata(&mcap::records::Metadata { name: "bedload".into(), metadata }).map_err(|e| werr(&e))?;
         let json_schema =
             writer.add_schema("bedload.Message", "jsonschema", br#"{"type":"object"}"#).map_err(|e| werr(&e))?;
@@ -162,7 +168,8 @@ impl Recorder {
         self.close()
     }
 
-    fn close(&mut self) -> Result<RecordStats, RecordError> {
+    /// [`Self::finish`] in place; a second call is an error ([`RecordError::Gone`]).
+    pub fn close(&mut self) -> Result<RecordStats, RecordError> {
         drop(self.tx.take());
         match self.handle.take() {
             Some(h) => h.join().map_err(|_| RecordError::Gone)?,
@@ -179,6 +186,7 @@ impl Drop for Recorder {
     }
 }
 
+/// The writer thread: messages from the queue into the file, one chunk per step.
 fn write_loop(
     mut writer: mcap::Writer<BufWriter<File>>,
     channels: BTreeMap<&'static str, u16>,
@@ -188,14 +196,17 @@ fn write_loop(
     let werr = |e: mcap::McapError| RecordError::Write { path: path.clone(), detail: e.to_string() };
     let mut stats = RecordStats::default();
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
-    let mut closed = Instant::now();
+    let mut open = false;
     for entry in rx {
         let t0 = Instant::now();
-        if entry.topic == "control" && t0.duration_since(closed) >= CHUNK_EVERY {
+        // Every step boundary (a `control` message) closes the open chunk and hands it to the
+        // OS: a coupler killed with SIGKILL leaves a file whose closed chunks hold every step
+        // but the last, which `scan` reads and `coupler recover` turns into a valid file.
+        if entry.topic == "control" && open {
             writer.flush().map_err(werr)?;
-            closed = t0;
             stats.chunks_closed += 1;
         }
+        open = true;
         let Some(&channel_id) = channels.get(entry.topic) else {
             return Err(RecordError::Write { path, detail: format!("unknown topic {}", entry.topic) });
         };
@@ -219,45 +230,157 @@ fn write_loop(
     Ok(stats)
 }
 
-/// Reads every message of a recording (also one cut short: no summary needed).
-pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError> {
-    let rerr =
-        |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
-    let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
-    let mut out = Vec::new();
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| rerr(&e))?;
-    for m in stream {
-        match m {
-            Ok(m) => out.push((m.channel.topic.clone(), m.log_time, m.data.into_owned())),
-            // A file cut short ends in a partial record: everything before it is kept.
-            Err(_) if !out.is_empty() => break,
-            Err(e) => return Err(rerr(&e)),
-        }
-    }
-    Ok(out)
+/// Reads a whole recording file.
+fn read_file(path: &Path) -> Result<Vec<u8>, RecordError> {
+    std::fs::read(path).map_err(|e| RecordError::Write { path: path.display().to_string(), detail: e.to_string() })
 }
 
-/// The `bedload` metadata record of a recording.
+/// The error for a recording the scan found damaged: where, why, and what is intact before it.
+fn damaged(path: &Path, s: &Scan, d: &Damage) -> RecordError {
+    let last_step = s
+        .messages
+        .iter()
+        .rev()
+        .find(|m| s.topic(m) == "control")
+        .and_then(|m| serde_json::from_slice::<serde_json::Value>(m.data).ok())
+        .and_then(|v| v.get("step").and_then(|x| x.as_u64()));
+    let intact = match last_step {
+        Some(step) => format!("{} messages before it are intact (the last control is step {step})", s.messages.len()),
+        None => format!("{} messages before it are intact", s.messages.len()),
+    };
+    RecordError::Damaged {
+        path: path.display().to_string(),
+        offset: d.offset,
+        len: s.len,
+        cause: d.cause.clone(),
+        intact,
+    }
+}
+
+/// Reads every message of a recording as (topic, log time, bytes), every chunk's CRC checked.
+/// A recording that is cut short or damaged is an error naming the offset
+/// ([`RecordError::Damaged`]; `coupler recover` keeps what is intact).
+pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError> {
+    let bytes = read_file(path)?;
+    let s = scan(&bytes);
+    if let Some(d) = &s.damage {
+        return Err(damaged(path, &s, d));
+    }
+    Ok(s.messages.iter().map(|m| (s.topic(m).to_string(), m.log_time, m.data.to_vec())).collect())
+}
+
+/// The `bedload` metadata record of a recording (read up to the first damage, if any: the
+/// record is written first, so a recording cut short still names its scene).
 pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, RecordError> {
-    let rerr =
-        |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
-    let bytes = std::fs::read(path).map_err(|e| rerr(&e))?;
-    for rec in mcap::read::LinearReader::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| rerr(&e))?
-    {
-        match rec {
-            Ok(mcap::records::Record::Metadata(m)) if m.name == "bedload" => return Ok(m.metadata),
-            Ok(_) => {}
-            Err(e) => return Err(rerr(&e)),
+    let bytes = read_file(path)?;
+    let s = scan(&bytes);
+    match s.metadata.into_iter().find(|m| m.name == "bedload") {
+        Some(m) => Ok(m.metadata),
+        None => match &s.damage {
+            Some(d) => Err(RecordError::Damaged {
+                path: path.display().to_string(),
+                offset: d.offset,
+                len: s.len,
+                cause: d.cause.clone(),
+                intact: "no `bedload` metadata record before it".into(),
+            }),
+            None => Err(RecordError::Write {
+                path: path.display().to_string(),
+                detail: "no `bedload` metadata record (not a bedload recording)".into(),
+            }),
+        },
+    }
+}
+
+/// What [`recover`] kept.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    pub messages: u64,
+    /// The first and last step whose advance (of every role) was kept, if any.
+    pub steps: Option<(u64, u64)>,
+    /// Where the input was cut or damaged; `None` if it was intact (nothing written).
+    pub damage: Option<Damage>,
+}
+
+/// Rewrites the intact part of a cut or damaged recording into `out` as a valid MCAP file
+/// (footer, summary, indexes): the metadata, schemas and channels, and every message before
+/// the damage, with their original ids, sequence numbers and times. An intact recording is
+/// left alone (nothing is written).
+pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
+    let bytes = read_file(input)?;
+    let s = scan(&bytes);
+    let Some(damage) = s.damage.clone() else {
+        return Ok(Recovered { messages: s.messages.len() as u64, steps: None, damage: None });
+    };
+    if s.metadata.iter().all(|m| m.name != "bedload") {
+        return Err(damaged(input, &s, &damage));
+    }
+    let werr =
+        |e: &dyn std::fmt::Display| RecordError::Write { path: out.display().to_string(), detail: e.to_string() };
+    let file = File::create(out).map_err(|e| werr(&e))?;
+    let mut w = write_options().create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
+    for m in &s.metadata {
+        w.write_metadata(m).map_err(|e| werr(&e))?;
+    }
+    for (&id, (name, encoding, data)) in &s.schemas {
+        w.add_schema_with_id(id, name, encoding, data).map_err(|e| werr(&e))?;
+    }
+    for (&id, c) in &s.channels {
+        w.add_channel_with_id(id, c.schema_id, &c.topic, &c.message_encoding, &c.metadata).map_err(|e| werr(&e))?;
+    }
+    // a step is kept when every role's advance of it was (the sequential scheme sends one
+    // control per role); its outputs follow its last control in the same chunk
+    let mut roles = 0u64;
+    let mut advanced: BTreeMap<u64, u64> = BTreeMap::new();
+    for m in &s.messages {
+        let header = mcap::records::MessageHeader {
+            channel_id: m.channel_id,
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+        };
+        w.write_to_known_channel(&header, m.data).map_err(|e| werr(&e))?;
+        if s.topic(m) == "control"
+            && let Ok(v) = serde_json::from_slice::<serde_json::Value>(m.data)
+            && let (Some(step), Some(targets)) = (v["step"].as_u64(), v["targets"].as_u64())
+        {
+            roles |= targets;
+            if v["command"] == "advance" {
+                *advanced.entry(step).or_default() |= targets;
+            }
         }
     }
-    Err(rerr(&"no `bedload` metadata record"))
+    let mut complete = advanced.iter().filter(|&(_, &t)| t == roles).map(|(&step, _)| step);
+    let steps = complete.next().map(|a| (a, complete.next_back().unwrap_or(a)));
+    w.finish().map_err(|e| werr(&e))?;
+    Ok(Recovered { messages: s.messages.len() as u64, steps, damage: Some(damage) })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scratch directory `name` and a recorder on `t.mcap` in it.
+    fn scratch_recorder(name: &str, meta: &[(&str, &str)]) -> (PathBuf, PathBuf, Recorder) {
+        let dir = std::env::temp_dir().join(format!("bedload-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.mcap");
+        let meta = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let rec = Recorder::start(&path, meta, &["control", "fluid/fields"]).unwrap();
+        (dir, path, rec)
+    }
+
+    /// Records `steps` as a run would: an advance control, then a field sample of `values`
+    /// copies of the step number.
+    fn record_steps(rec: &Recorder, steps: std::ops::Range<u64>, values: usize) {
+        for step in steps {
+            let data = format!("{{\"command\":\"advance\",\"step\":{step},\"targets\":1}}").into_bytes();
+            rec.record(Entry { topic: "control", sim_time: step as f64, data }).unwrap();
+            let h = FieldHeader { step, ..Default::default() };
+            let data = field_bytes(&h, &vec![step as f64; values]);
+            rec.record(Entry { topic: "fluid/fields", sim_time: step as f64, data }).unwrap();
+        }
+    }
 
     #[test]
     fn field_bytes_round_trip_bit_for_bit() {
@@ -270,60 +393,73 @@ mod tests {
     }
 
     /// What a SIGKILL of the coupler leaves: the file as it stands while the writer is still
-    /// open. Steps whose next `control` came after [`CHUNK_EVERY`] are in closed chunks and
-    /// read back; only the open chunk's messages are missing.
+    /// open. Every step but the last is in a closed chunk: the scan reads them and names the
+    /// open chunk as the damage, strict reading refuses the file, `recover` rewrites it.
     #[test]
-    fn a_recording_cut_while_open_reads_up_to_the_last_step_boundary() {
-        let dir = std::env::temp_dir().join(format!("bedload-open-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.mcap");
-        let rec = Recorder::start(&path, BTreeMap::new(), &["control", "fluid/fields"]).unwrap();
-        for step in 0..4u64 {
-            if step > 0 {
-                std::thread::sleep(CHUNK_EVERY + std::time::Duration::from_millis(20));
-            }
-            let data = format!("{{\"step\":{step}}}").into_bytes();
-            rec.record(Entry { topic: "control", sim_time: step as f64, data }).unwrap();
-            let h = FieldHeader { step, ..Default::default() };
-            rec.record(Entry { topic: "fluid/fields", sim_time: step as f64, data: field_bytes(&h, &[1.0; 64]) })
-                .unwrap();
-        }
+    fn a_recording_cut_while_open_is_recovered_up_to_its_last_step() {
+        let (dir, path, rec) = scratch_recorder("open", &[]);
+        record_steps(&rec, 0..4, 64);
         // the writer has taken the last control message (closing the chunk of step 2) once
         // the queue is empty; give it a moment, then take the file as a kill would leave it
-        std::thread::sleep(std::time::Duration::from_millis(100));
+        std::thread::sleep(std::time::Duration::from_millis(200));
         let open = std::fs::read(&path).unwrap();
         let stats = rec.finish().unwrap();
         assert_eq!(stats.chunks_closed, 3);
         let cut = dir.join("cut.mcap");
         std::fs::write(&cut, &open).unwrap();
-        let got = read_all(&cut).unwrap();
         // steps 0-2 (control and fields each) are in closed chunks; step 3's are in the open one
-        assert_eq!(got.len(), 6, "{:?}", got.iter().map(|m| &m.0).collect::<Vec<_>>());
+        let s = scan(&open);
+        assert_eq!(s.messages.len(), 6, "{:?}", s.damage);
+        let d = s.damage.clone().expect("an open chunk is damage");
+        assert!(d.cause.contains("placeholder"), "{}", d.cause);
+        let err = read_all(&cut).unwrap_err().to_string();
+        assert!(err.contains(&format!("at byte {}", d.offset)) && err.contains("last control is step 2"), "{err}");
+        assert_eq!(read_metadata(&cut).unwrap()["scene"], "x = 1");
+        let fixed = dir.join("fixed.mcap");
+        let r = recover(&cut, &fixed).unwrap();
+        assert_eq!((r.messages, r.steps), (6, Some((0, 2))));
+        let all = read_all(&fixed).unwrap();
+        assert_eq!(all.len(), 6);
+        assert_eq!(all[5].0, "fluid/fields");
+        assert_eq!(read_metadata(&fixed).unwrap()["scene"], "x = 1");
+        // an intact recording is left alone
+        assert_eq!(recover(&path, &dir.join("none.mcap")).unwrap().damage, None);
+        assert!(!dir.join("none.mcap").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Flipped bytes in a chunk's data fail its CRC; cuts anywhere, an empty file and a file
+    /// that is not MCAP are each damage at a named offset, never a short read that passes.
+    #[test]
+    fn damaged_recordings_are_errors_naming_the_offset() {
+        let (dir, path, rec) = scratch_recorder("damage", &[]);
+        record_steps(&rec, 0..6, 500);
+        rec.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(scan(&bytes).damage.is_none());
+        assert_eq!(scan(&bytes).messages.len(), 12);
+        // a flipped bit in the middle of the field data of some chunk
+        let mut flipped = bytes.clone();
+        flipped[bytes.len() / 3] ^= 0x10;
+        let s = scan(&flipped);
+        let d = s.damage.expect("a flipped bit is found");
+        assert!(d.cause.contains("CRC") || d.cause.contains("parse") || d.cause.contains("bytes"), "{}", d.cause);
+        assert!(d.offset <= bytes.len() as u64 / 3, "the damage starts at or before the flip: {}", d.offset);
+        // every cut is damage, never a complete file
+        for cut in (0..bytes.len()).step_by(97) {
+            assert!(scan(&bytes[..cut]).damage.is_some(), "a cut at {cut} of {} passed", bytes.len());
+        }
+        assert_eq!(scan(&[]).damage.unwrap().cause, "the file is empty");
+        assert!(scan(b"not an mcap file").damage.unwrap().cause.contains("not an MCAP file"));
+        std::fs::write(dir.join("flip.mcap"), &flipped).unwrap();
+        assert!(matches!(read_all(&dir.join("flip.mcap")), Err(RecordError::Damaged { .. })));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn recording_reads_back_with_metadata_and_survives_truncation() {
-        let dir = std::env::temp_dir().join(format!("bedload-rec-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.mcap");
-        let meta = BTreeMap::from([("scene".to_string(), "x = 1".to_string())]);
-        let rec = Recorder::start(&path, meta, &["control", "fluid/fields"]).unwrap();
-        for step in 0..5u64 {
-            rec.record(Entry {
-                topic: "control",
-                sim_time: step as f64,
-                data: format!("{{\"step\":{step}}}").into_bytes(),
-            })
-            .unwrap();
-            let h = FieldHeader { step, ..Default::default() };
-            rec.record(Entry {
-                topic: "fluid/fields",
-                sim_time: step as f64,
-                data: field_bytes(&h, &[step as f64; 100]),
-            })
-            .unwrap();
-        }
+        let (dir, path, rec) = scratch_recorder("rec", &[]);
+        record_steps(&rec, 0..5, 100);
         let stats = rec.finish().unwrap();
         assert_eq!(stats.messages, 10);
         let all = read_all(&path).unwrap();
@@ -336,6 +472,7 @@ mod tests {
         let cut = dir.join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
         assert!(read_metadata(&cut).is_ok());
+        assert!(matches!(read_all(&cut), Err(RecordError::Damaged { .. })));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -132,11 +132,13 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     }
     let messages = read_all(&opts.recording)?;
     let mut controls = Vec::new();
+    let mut stopped = false;
     let mut samples: BTreeMap<(String, u64), Vec<u8>> = BTreeMap::new();
     for (topic, _, data) in messages {
         if topic == "control" {
             let v: serde_json::Value = serde_json::from_slice(&data).map_err(|e| ioerr(&e))?;
             let c = control_from_json(&v).ok_or_else(|| ioerr(&format!("bad control message {v}")))?;
+            stopped |= c.command == Command::Stop as u32;
             if c.targets & bit(role) != 0 {
                 controls.push(c);
             }
@@ -209,7 +211,17 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     if let Err(e) = prefix.clean_up() {
         eprintln!("coupler: warning: {e}");
     }
-    result.map(|_| report)
+    result?;
+    if !stopped && report.divergence.is_none() {
+        // a run that failed or was killed: what was compared matches, but the recording does
+        // not hold the run it promised, so the replay is not a success
+        return Err(ioerr(&format!(
+            "the recording ends at step {} without the run's stop (run.steps = {}): a run that failed or was \
+             killed; {} steps, {} samples compared, identical up to there",
+            report.steps, recorded_scene.run.steps, report.steps, report.samples_compared
+        )));
+    }
+    Ok(report)
 }
 
 type Publishers = BTreeMap<Stream, (FieldPublisher, Option<u64>)>;

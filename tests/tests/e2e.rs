@@ -495,3 +495,57 @@ fn a_frozen_bed_is_felt_then_released_and_seeds_its_family() {
     assert!(fam_state[&10][..3 * n] == positions(10)[..], "the family member starts from another bed");
     assert!(fam_state[&20] != state[&20], "the model change is felt");
 }
+
+/// A SIGKILL of the coupler itself: while it runs, a second run into its `--out` is refused;
+/// after the kill the recording is cut (strict readers and replay refuse it, naming the
+/// damage), `coupler recover` rewrites every step up to the kill into a file that the
+/// standard Python reader reads through its index, replay of that file compares every step
+/// and still fails because the run never stopped, and the lock is not left stuck.
+#[test]
+fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
+    let dir = scratch("kill-coupler");
+    let scene = write(&dir, "scene.toml", &tracer_scene(1_000_000, "sequential", 0.02));
+    let out = dir.join("out");
+    let run = ["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let child = Command::new(coupler()).args(run).output_async();
+    let t0 = Instant::now();
+    let solver = loop {
+        if let Some(pid) = solver_pid(child.id(), "particle") {
+            break pid;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no particle solver appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(700));
+    let o = run_coupler(&run);
+    assert!(!o.status.success() && text(&o).contains("in use by a live run"), "{}", text(&o));
+    assert!(Command::new("kill").args(["-9", &child.id().to_string()]).status().unwrap().success());
+    let _ = child.wait_with_output();
+    let _ = Command::new("kill").args(["-9", &solver.to_string()]).status();
+    let mcap = out.join("run.mcap");
+    let replay = |file: &std::path::Path| {
+        run_coupler(&["replay", file.to_str().unwrap(), "--drive", "particle", "--solver", tracers().to_str().unwrap()])
+    };
+    let o = replay(&mcap);
+    assert!(!o.status.success() && text(&o).contains("is damaged at byte"), "{}", text(&o));
+    let o = run_coupler(&["recover", mcap.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let fixed = out.join("run.recovered.mcap");
+    let json: serde_json::Value =
+        serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[fixed.to_str().unwrap()])).unwrap();
+    let steps =
+        |t: &str| -> Vec<u64> { json["steps"][t].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect() };
+    let state = steps("particle/state");
+    assert!(state.len() > 10, "too few steps kept: {}", text(&o));
+    assert_eq!(state, (0..state.len() as u64).collect::<Vec<_>>(), "every step up to the kill, none missing");
+    // the advances kept are the steps whose state was kept: nothing of a kept step is lost
+    let last = *state.last().unwrap();
+    assert!(text(&o).contains(&format!("to step {last} (")), "{}", text(&o));
+    let o = replay(&fixed);
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("without the run's stop") && t.contains("identical up to there"), "{t}");
+    // the killed run's lock is gone with it
+    let short = write(&dir, "short.toml", &tracer_scene(5, "sequential", 0.02));
+    let o = run_coupler(&["run", short.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+}
