@@ -397,7 +397,7 @@ mod tests {
     /// open chunk as the damage, strict reading refuses the file, `recover` rewrites it.
     #[test]
     fn a_recording_cut_while_open_is_recovered_up_to_its_last_step() {
-        let (dir, path, rec) = scratch_recorder("open", &[]);
+        let (dir, path, rec) = scratch_recorder("open", &[("scene", "x = 1")]);
         record_steps(&rec, 0..4, 64);
         // the writer has taken the last control message (closing the chunk of step 2) once
         // the queue is empty; give it a moment, then take the file as a kill would leave it
@@ -458,7 +458,7 @@ mod tests {
 
     #[test]
     fn recording_reads_back_with_metadata_and_survives_truncation() {
-        let (dir, path, rec) = scratch_recorder("rec", &[]);
+        let (dir, path, rec) = scratch_recorder("rec", &[("scene", "x = 1")]);
         record_steps(&rec, 0..5, 100);
         let stats = rec.finish().unwrap();
         assert_eq!(stats.messages, 10);
