@@ -151,6 +151,9 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     let _lock = lock_out(out)?;
     let scene_path = out.join("scene.toml");
     std::fs::write(&scene_path, scene.to_toml()).map_err(|e| io("write the effective scene", e))?;
+    for stale in RunPrefix::clean_stale() {
+        eprintln!("coupler: removed the shared-memory files of a killed run ({stale})");
+    }
     let prefix = RunPrefix::unique();
     let roles = roles(scene);
     let streams = streams(scene);

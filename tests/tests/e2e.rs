@@ -519,7 +519,8 @@ fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
     std::thread::sleep(Duration::from_millis(700));
     let o = run_coupler(&run);
     assert!(!o.status.success() && text(&o).contains("in use by a live run"), "{}", text(&o));
-    assert!(Command::new("kill").args(["-9", &child.id().to_string()]).status().unwrap().success());
+    let child_pid = child.id();
+    assert!(Command::new("kill").args(["-9", &child_pid.to_string()]).status().unwrap().success());
     let _ = child.wait_with_output();
     let _ = Command::new("kill").args(["-9", &solver.to_string()]).status();
     let mcap = out.join("run.mcap");
@@ -545,7 +546,15 @@ fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
     let t = text(&o);
     assert!(!o.status.success() && t.contains("without the run's stop") && t.contains("identical up to there"), "{t}");
     // the killed run's lock is gone with it
+    // and the next run removes the files the killed one left in /dev/shm
+    let killed = format!("bl{}x", child_pid);
     let short = write(&dir, "short.toml", &tracer_scene(5, "sequential", 0.02));
     let o = run_coupler(&["run", short.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
     assert!(o.status.success(), "{}", text(&o));
+    let stale: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&killed))
+        .collect();
+    assert!(stale.is_empty(), "stale shared memory of the killed run left: {stale:?}");
 }

@@ -59,12 +59,60 @@ impl RunPrefix {
             .map_err(|e| TransportError::ipc("remove the node-management segment", e))
     }
 
+    /// Removes what runs killed before they could clean up (a SIGKILL of the coupler) left in
+    /// `/dev/shm` and `/tmp/iceoryx2`: the files of every prefix of [`Self::unique`]'s form
+    /// whose coupler (the pid in the prefix) is gone and that has no live node left (an
+    /// orphaned solver still running keeps its run's files). Returns the prefixes removed.
+    pub fn clean_stale() -> Vec<String> {
+        let mut prefixes = std::collections::BTreeSet::new();
+        for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+            let Ok(entries) = std::fs::read_dir(dir) else { continue };
+            prefixes.extend(entries.filter_map(|e| Self::of_dead_coupler(&e.ok()?.file_name().to_string_lossy())));
+        }
+        prefixes
+            .into_iter()
+            .filter(|p| {
+                let prefix = RunPrefix(p.clone());
+                let Ok(config) = prefix.config() else { return false };
+                // dead nodes (and their resources) go first; a live one keeps the run
+                let Ok(node) = NodeBuilder::new().config(&config).create::<Svc>() else { return false };
+                node.try_cleanup_dead_nodes();
+                let live = node_count(&config).is_none_or(|n| n > 1);
+                drop(node);
+                !live && prefix.clean_up().is_ok()
+            })
+            .collect()
+    }
+
+    /// The prefix of a file name of [`Self::unique`]'s form whose process no longer exists.
+    fn of_dead_coupler(name: &str) -> Option<String> {
+        let rest = name.strip_prefix("bl")?;
+        let x = rest.find('x')?;
+        let pid: u32 = rest[..x].parse().ok()?;
+        let end = x + 1 + rest[x + 1..].find('_')?;
+        if !rest[x + 1..end].bytes().all(|b| b.is_ascii_hexdigit()) || pid == std::process::id() {
+            return None;
+        }
+        (!std::path::Path::new(&format!("/proc/{pid}")).exists()).then(|| format!("bl{}", &rest[..=end]))
+    }
+
     fn config(&self) -> Result<Config, TransportError> {
         let mut config = Config::default();
         config.global.prefix =
             FileName::new(self.0.as_bytes()).map_err(|e| TransportError::ipc("run prefix as file name", e))?;
         Ok(config)
     }
+}
+
+/// The nodes of `config`'s prefix, dead or alive (`None`: they cannot be listed).
+fn node_count(config: &Config) -> Option<usize> {
+    let mut n = 0;
+    Node::<Svc>::list(config, |_| {
+        n += 1;
+        CallbackProgression::Continue
+    })
+    .ok()?;
+    Some(n)
 }
 
 /// The field-carrying streams (docs/design.md stream table).
