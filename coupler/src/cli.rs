@@ -188,6 +188,13 @@ pub fn main() -> ExitCode {
             }
             let mut l = launch(&scene, &out)?;
             l.restart = restart.zip(from);
+            if let Some(f) = from {
+                anyhow::ensure!(
+                    f < scene.run.steps,
+                    "--from {f}: allowed a step before run.steps = {} (nothing is left to run)",
+                    scene.run.steps
+                );
+            }
             if let (Some(u), Some(f)) = (until, from) {
                 anyhow::ensure!(u > f, "--until {u}: allowed a step after --from {f}");
             }

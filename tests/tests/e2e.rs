@@ -154,7 +154,7 @@ fn restart_matches(name: &str, body: String, streams: &[&str]) {
 /// A damaged checkpoint stops the restart with the file and the cause on stderr (not a bare
 /// exit status).
 #[test]
-fn a_truncated_checkpoint_is_reported_with_its_cause() {
+fn a_damaged_checkpoint_is_reported_with_its_cause() {
     let dir = scratch("bad-ckpt");
     let scene = write(&dir, "scene.toml", &(sem_tracer_scene(20) + "\n[record]\ncheckpoint_every = 10\n"));
     let full = dir.join("full");
@@ -170,6 +170,18 @@ fn a_truncated_checkpoint_is_reported_with_its_cause() {
     let t = text(&o);
     assert!(!o.status.success(), "{t}");
     assert!(t.contains("fluid-00000010.ckpt") && t.contains("truncated"), "{t}");
+    // a flipped bit fails the checksum; another role's file is named as such
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 1;
+    std::fs::write(&f, &flipped).unwrap();
+    let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
+    assert!(!o.status.success() && text(&o).contains("checksum mismatch"), "{}", text(&o));
+    std::fs::write(&f, std::fs::read(ckpt.join("particle-00000010.ckpt")).unwrap()).unwrap();
+    let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
+    assert!(!o.status.success() && text(&o).contains("written by the particle solver"), "{}", text(&o));
+    // a restart past the run's end is refused, not a run of 0 steps
+    let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "20"]);
+    assert!(!o.status.success() && text(&o).contains("--from 20"), "{}", text(&o));
 }
 
 #[test]

@@ -11,6 +11,7 @@
 //! receivers, no safe overflow, back-pressure `RetryUntilDelivered`, explicit slice sizes,
 //! QoS sized explicitly, listeners created before the ports peers use to detect a process.
 
+pub mod checkpoint_file;
 pub mod ports;
 pub mod serve;
 pub mod services;

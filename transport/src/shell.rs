@@ -2,7 +2,7 @@
 //! passes, restoring from a checkpoint, storing checkpoints, and [`serve`](crate::serve::serve).
 
 use crate::serve::{ServeOptions, serve};
-use crate::{RunPrefix, TransportError};
+use crate::{RunPrefix, TransportError, checkpoint_file};
 use schemas::solver::CoupledSolver;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -52,17 +52,31 @@ pub fn run(args: &ServeArgs, solver: &mut dyn CoupledSolver, scene_text: &str) -
             what: format!("--role {}: this executable serves the {} role", args.role, solver.role()),
         });
     }
+    let scene_hash = schemas::scene_hash(scene_text);
     if let Some(path) = &args.restore {
-        let bytes = std::fs::read(path)
-            .map_err(|e| TransportError::Protocol { what: format!("reading checkpoint {}: {e}", path.display()) })?;
+        let bad = |what: String| TransportError::Protocol { what: format!("checkpoint {}: {what}", path.display()) };
+        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot be read: {e}")))?;
+        let (envelope, state) = checkpoint_file::open(&bytes).map_err(bad)?;
+        if let Some(e) = &envelope {
+            if e.role != args.role {
+                return Err(bad(format!("written by the {} solver, not the {} one", e.role, args.role)));
+            }
+            if e.scene_hash != scene_hash {
+                // a family member restarts from another case's checkpoint: said, not refused
+                eprintln!(
+                    "note: checkpoint {} (step {}) was written by another scene (hash {:016x}, this one {scene_hash:016x})",
+                    path.display(),
+                    e.step,
+                    e.scene_hash
+                );
+            }
+        }
         // not a `Solver` error: the status stream that reports those does not exist yet
-        solver.restore(&bytes).map_err(|error| TransportError::Protocol {
-            what: format!("restoring checkpoint {}: {}", path.display(), error.message),
-        })?;
+        solver.restore(state).map_err(|error| bad(format!("cannot be restored: {}", error.message)))?;
     }
     let opts = ServeOptions {
         prefix: RunPrefix::parse(&args.prefix)?,
-        scene_hash: schemas::scene_hash(scene_text),
+        scene_hash,
         timeout: Duration::from_secs_f64(args.timeout),
         with_peer: args.peer,
     };
@@ -71,7 +85,8 @@ pub fn run(args: &ServeArgs, solver: &mut dyn CoupledSolver, scene_text: &str) -
     let mut store = |step: u64, bytes: Vec<u8>| -> std::io::Result<()> {
         let dir = dir.as_ref().ok_or_else(|| std::io::Error::other("no --checkpoint-dir given"))?;
         std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join(checkpoint_name(role.name(), step)), bytes)
+        let envelope = checkpoint_file::Envelope { role: role.name().into(), step, scene_hash };
+        std::fs::write(dir.join(checkpoint_name(role.name(), step)), checkpoint_file::seal(&envelope, &bytes))
     };
     serve(solver, &opts, &mut store)
 }
