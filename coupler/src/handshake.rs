@@ -93,7 +93,7 @@ pub fn roles(scene: &Scene) -> Vec<Role> {
 /// The field streams of a scene (only those its models use).
 pub fn streams(scene: &Scene) -> Vec<Stream> {
     let mut s = Vec::new();
-    if scene.has_fluid() && scene.has_particles() {
+    if scene.has_fluid() {
         s.push(Stream::FluidGrid);
         if !scene.fluid_outputs().is_empty() {
             s.push(Stream::FluidFields);

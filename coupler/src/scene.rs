@@ -242,6 +242,7 @@ impl Scene {
             p.validate().map_err(|e| e.within("prescribed_flow"))?;
         }
         let has_fluid = self.fluid.is_some() || self.prescribed_flow.is_some();
+        let has_particles = self.particles.is_some() || self.external_particles.is_some();
         let mut dem = match &self.particles {
             Some(p) => Some(p.validate().map_err(|e| e.within("particles"))?),
             None => None,
@@ -265,6 +266,8 @@ impl Scene {
         };
         let fields = match &self.coupling.fields {
             Some(names) => parse_fields("coupling.fields", names)?,
+            // a pure-fluid scene records its velocity like any other (fluid/fields)
+            None if has_fluid && !has_particles => FieldMask::of(&[Field::Velocity]),
             None if has_fluid => needs,
             None => FieldMask::EMPTY,
         };
@@ -446,6 +449,9 @@ mod tests {
         assert!(f.peer && p.peer && f.two_way && p.two_way);
         assert_eq!((f.outputs, f.inputs), (p.inputs, p.outputs));
         assert_eq!(p.inputs, s.dem().unwrap().model.fluid_fields());
+        let fluid = Scene::parse(include_str!("../../scenes/channel-re180.toml"), "channel").unwrap();
+        assert_eq!(fluid.role_spec(Role::Fluid).outputs, FieldMask::of(&[Field::Velocity]));
+        assert!(!fluid.role_spec(Role::Fluid).peer);
         let dry = Scene::parse(include_str!("../../scenes/dry-bed.toml"), "dry").unwrap();
         let p = dry.role_spec(Role::Particle);
         assert!(!p.peer && !p.two_way && p.inputs.is_empty() && p.outputs.is_empty());
