@@ -445,6 +445,12 @@ mod tests {
         let d = s.damage.expect("a flipped bit is found");
         assert!(d.cause.contains("CRC") || d.cause.contains("parse") || d.cause.contains("bytes"), "{}", d.cause);
         assert!(d.offset <= bytes.len() as u64 / 3, "the damage starts at or before the flip: {}", d.offset);
+        // a flip anywhere is found: chunks, the records between them, the summary, the footer
+        for i in (0..bytes.len()).step_by(7) {
+            let mut f = bytes.clone();
+            f[i] ^= 0x01;
+            assert!(scan(&f).damage.is_some(), "a flip at byte {i} of {} passed", bytes.len());
+        }
         // every cut is damage, never a complete file
         for cut in (0..bytes.len()).step_by(97) {
             assert!(scan(&bytes[..cut]).damage.is_some(), "a cut at {cut} of {} passed", bytes.len());

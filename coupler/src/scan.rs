@@ -3,7 +3,8 @@
 //!
 //! The recorder writes uncompressed chunks (record.rs), so the scanner needs no decompressor:
 //! it walks the top-level records, opens each chunk, checks its CRC (MCAP spec: the CRC-32 of
-//! the uncompressed records, 0 = not computed) and collects schemas, channels, metadata and
+//! the uncompressed records, 0 = not computed) and the data and summary sections' CRCs, and
+//! collects schemas, channels, metadata and
 //! messages. It never stops silently: a file cut short (a killed coupler: an open chunk with
 //! its placeholder length, or no footer), a flipped byte (a CRC that does not match), or a file
 //! that is not MCAP at all ends the scan with [`Damage`], naming the offset and the cause, and
@@ -74,7 +75,8 @@ pub fn scan(bytes: &[u8]) -> Scan<'_> {
 /// Walks the top-level records from `pos`; returns the damage, or `None` at a valid end.
 fn walk<'a>(bytes: &'a [u8], mut pos: usize, s: &mut Scan<'a>) -> Option<Damage> {
     let damage = |offset: usize, cause: String| Some(Damage { offset: offset as u64, cause });
-    let mut in_summary = false;
+    // where the summary section starts (after the data end record), once it is reached
+    let mut summary_from = None;
     loop {
         let (opcode, body) = match record_at(bytes, pos) {
             Ok(Some(r)) => r,
@@ -84,6 +86,16 @@ fn walk<'a>(bytes: &'a [u8], mut pos: usize, s: &mut Scan<'a>) -> Option<Damage>
         let body_at = pos + PREFIX;
         match opcode {
             op::FOOTER => {
+                // MCAP spec: the CRC-32 of the summary section through the footer's
+                // summary_offset_start field (0 = not computed)
+                if body.len() != 20 {
+                    return damage(pos, format!("a footer of {} bytes (20 expected)", body.len()));
+                }
+                let saved = u32::from_le_bytes(body[16..20].try_into().expect("4 bytes"));
+                let from = summary_from.unwrap_or(pos);
+                if let Some(d) = crc_mismatch("summary section", saved, &bytes[from..body_at + 16], from) {
+                    return Some(d);
+                }
                 let end = body_at + body.len();
                 let rest = &bytes[end..];
                 return match rest == mcap::MAGIC {
@@ -92,9 +104,18 @@ fn walk<'a>(bytes: &'a [u8], mut pos: usize, s: &mut Scan<'a>) -> Option<Damage>
                     false => damage(end, "no MCAP magic after the footer".into()),
                 };
             }
-            op::DATA_END => in_summary = true,
+            op::DATA_END => {
+                // MCAP spec: the CRC-32 of every byte before this record (0 = not computed)
+                let Ok(b4) = <[u8; 4]>::try_from(body) else {
+                    return damage(pos, format!("a data end record of {} bytes (4 expected)", body.len()));
+                };
+                if let Some(d) = crc_mismatch("data section", u32::from_le_bytes(b4), &bytes[..pos], 0) {
+                    return Some(d);
+                }
+                summary_from = Some(body_at + body.len());
+            }
             // the summary repeats schemas and channels and indexes the data: nothing new
-            _ if in_summary => {}
+            _ if summary_from.is_some() => {}
             op::CHUNK => {
                 if let Some(d) = chunk(pos, body, s) {
                     return Some(d);
@@ -108,6 +129,15 @@ fn walk<'a>(bytes: &'a [u8], mut pos: usize, s: &mut Scan<'a>) -> Option<Damage>
         }
         pos = body_at + body.len();
     }
+}
+
+/// The damage when `saved` (non-zero) is not the CRC-32 of `covered`, which starts at `from`.
+fn crc_mismatch(what: &str, saved: u32, covered: &[u8], from: usize) -> Option<Damage> {
+    let got = crc32fast::hash(covered);
+    (saved != 0 && got != saved).then(|| Damage {
+        offset: from as u64,
+        cause: format!("{what} CRC mismatch (saved {saved:#010x}, computed {got:#010x})"),
+    })
 }
 
 /// The record at `pos`: `Ok(None)` at the end of the data, an error when its length runs past

@@ -186,7 +186,10 @@ fn fluid_fields() -> FieldMask {
 impl Scene {
     /// Parses, migrates and validates; `origin` names the source in messages.
     pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
-        let perr = |e: toml::de::Error| SceneError::Parse { origin: origin.to_string(), message: e.to_string() };
+        let perr = |e: toml::de::Error| SceneError::Parse {
+            origin: origin.to_string(),
+            message: schemas::error::compact_numbers(&e.to_string()),
+        };
         let invalid = |error| SceneError::Invalid { origin: origin.to_string(), error };
         let mut table: toml::Table = toml::from_str(text).map_err(perr)?;
         let notes = crate::migrate::domain_keys(&mut table).map_err(invalid)?;
@@ -223,7 +226,8 @@ impl Scene {
             p.domain = self.domain.clone();
         }
         let r = &self.run;
-        check::positive("run.dt", r.dt)?;
+        // nondimensional (H_f / u_τ): a step beyond 10 is a typo, not a setting
+        check::in_left_open("run.dt", r.dt, 0.0, 10.0)?;
         check::in_closed("run.timeout", r.timeout, 0.1, 86_400.0)?;
         check::in_closed("run.setup_timeout", r.setup_timeout, 0.1, 86_400.0)?;
         check::int_in("record.fields_every", self.record.fields_every as i64, 1, i64::MAX)?;

@@ -101,7 +101,8 @@ pub fn initial_velocity(cfg: &FluidConfig, mesh: &BoxMesh) -> [Vec<f64>; 3] {
                 let a = ((z - z0) / h).max(0.0);
                 16.0 * 2.0 * a * (1.0 - a) * (1.0 - 2.0 * a) / h
             };
-            let mut rng = SplitMix(*seed);
+            // validated non-negative (FluidParams::validate)
+            let mut rng = SplitMix(*seed as u64);
             let (two_pi_x, two_pi_y) =
                 (2.0 * std::f64::consts::PI / p.domain.lx, 2.0 * std::f64::consts::PI / p.domain.ly);
             // Modes: streamwise rolls (v, w) from ψ = f sin(βy + θ) and oblique x–z waves

@@ -84,7 +84,9 @@ pub enum Initial {
     Perturbed {
         base: BaseProfile,
         amplitude: f64,
-        seed: u64,
+        /// A non-negative integer (signed here so that a negative one is named by
+        /// validation: serde loses the key inside this tagged table).
+        seed: i64,
         /// Height of the flow's floor (default 0): at rest below it, the base profile and the
         /// perturbations over [floor, lz] above it — the surface of a bed that fills the
         /// bottom of the box (Reichardt's profile only).
@@ -257,10 +259,17 @@ impl FluidParams {
         };
         let h_min = (1..z_bounds.len()).map(|i| z_bounds[i] - z_bounds[i - 1]).fold(f64::INFINITY, f64::min);
         if h_min < 1e-6 * lz {
+            let (key, value) = match &self.z_bounds {
+                Some(_) => ("z_bounds", "given".to_string()),
+                None => ("z_stretch", format!("{} with ez = {}", self.z_stretch, self.ez)),
+            };
             return Err(ParamError::new(
-                "z_stretch",
-                self.z_stretch,
-                format!("z elements of at least 1e-6 of the height (smallest {h_min:e})"),
+                key,
+                value,
+                format!(
+                    "z elements of at least 1e-6 of the height (smallest {h_min:e}): fewer elements (ez) or a \
+                     milder z_stretch"
+                ),
             ));
         }
         if let Initial::Field { path, .. } = &self.initial
@@ -268,7 +277,10 @@ impl FluidParams {
         {
             return Err(ParamError::new("initial.path", "\"\"", "the path of a recording with a fluid/fields sample"));
         }
-        if let Initial::Perturbed { amplitude, floor, base, .. } = self.initial {
+        if let Initial::Perturbed { amplitude, floor, base, seed } = self.initial {
+            if seed < 0 {
+                return Err(ParamError::new("initial.seed", seed, "a non-negative integer"));
+            }
             check::in_closed("initial.amplitude", amplitude, 0.0, 10.0)?;
             check::in_closed("initial.floor", floor, 0.0, 0.9 * lz)?;
             if floor > 0.0 && base != BaseProfile::Reichardt {

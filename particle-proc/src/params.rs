@@ -489,6 +489,10 @@ impl Derived {
 /// paper's 1.3 M particles under ⟨z_b⟩ ≈ 0.31–0.325 are 0.62–0.65 (their bulk packing).
 pub const SURFACE_PACKING: f64 = 0.577;
 
+/// Most DEM sub-steps under one coupling step (beyond, the coupling step is a typo, not a
+/// setting: 10⁹ sub-steps is hours of one DEM step each).
+const MAX_SUBSTEPS: f64 = 1e9;
+
 /// Particle volume π d³/6.
 pub fn volume(d: f64) -> f64 {
     PI / 6.0 * d * d * d
@@ -739,11 +743,15 @@ impl Config {
     /// limit needs) and their length; `Err` with the allowed range when the length exceeds
     /// the limit (too few explicit sub-steps).
     pub fn substeps(&self, dt: f64) -> Result<(usize, f64), ParamError> {
-        let n = if self.substeps > 0 {
-            self.substeps as usize
-        } else {
-            (dt / self.dt * (1.0 - 1e-12)).ceil().max(1.0) as usize
-        };
+        let needed = (dt / self.dt * (1.0 - 1e-12)).ceil().max(1.0);
+        if self.substeps == 0 && (needed > MAX_SUBSTEPS || needed.is_nan()) {
+            return Err(ParamError::new(
+                "time.substeps",
+                format!("{needed:e} (derived)"),
+                format!("at most {MAX_SUBSTEPS:e} DEM sub-steps per coupling step: run.dt = {dt:e} is too long"),
+            ));
+        }
+        let n = if self.substeps > 0 { self.substeps as usize } else { needed as usize };
         let h = dt / n as f64;
         let limit = self.derived().dt_limit;
         if !(h > 0.0 && h <= limit * (1.0 + 1e-12)) {
@@ -751,7 +759,7 @@ impl Config {
                 "time.substeps",
                 n,
                 format!(
-                    "at least {} for the coupling step {dt}: the DEM step dt/{n} = {h:.6e} is outside (0, {limit:.6e}] \
+                    "at least {:e} for the coupling step {dt:e}: the DEM step dt/{n} = {h:.6e} is outside (0, {limit:.6e}] \
                      (t_c/{}, time.max_dashpot)",
                     (dt / limit).ceil(),
                     self.min_steps_per_contact

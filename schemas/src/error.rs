@@ -13,7 +13,7 @@ pub struct ParamError {
 
 impl ParamError {
     pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
-        Self { key: key.into(), value: value.to_string(), allowed: allowed.into() }
+        Self { key: key.into(), value: compact_numbers(&value.to_string()), allowed: compact_numbers(&allowed.into()) }
     }
 
     /// Prefix the key with a section name: `collision.e_n` → `particles.collision.e_n`.
@@ -25,6 +25,32 @@ impl ParamError {
         }
         self
     }
+}
+
+/// `text` with every number of more than 17 digits (an f64 such as 1e300 printed in full)
+/// written in scientific notation, so that messages stay readable.
+pub fn compact_numbers(text: &str) -> String {
+    let b = text.as_bytes();
+    let mut out = String::with_capacity(text.len());
+    let mut i = 0;
+    while i < b.len() {
+        if !b[i].is_ascii_digit() {
+            let c = text[i..].chars().next().expect("a char");
+            out.push(c);
+            i += c.len_utf8();
+            continue;
+        }
+        let start = i;
+        while i < b.len() && (b[i].is_ascii_digit() || b[i] == b'.' && b.get(i + 1).is_some_and(u8::is_ascii_digit)) {
+            i += 1;
+        }
+        let digits = text[start..i].bytes().filter(u8::is_ascii_digit).count();
+        match text[start..i].parse::<f64>() {
+            Ok(v) if digits > 17 => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(&text[start..i]),
+        }
+    }
+    out
 }
 
 impl fmt::Display for ParamError {
@@ -78,5 +104,19 @@ mod tests {
         assert!(check::positive("d_p", f64::NAN).is_err());
         assert!(check::positive("d_p", 0.0).is_err());
         assert_eq!(check::int_in("n", 17, 2, 16).unwrap_err().allowed, "an integer in 2..=16");
+    }
+
+    #[test]
+    fn long_numbers_are_written_in_scientific_notation() {
+        let big = format!("{}", 1e300);
+        assert_eq!(
+            compact_numbers(&format!("x = {big}, y = 2.5, z = 123456789012345678")),
+            "x = 1e300, y = 2.5, z = 1.2345678901234568e17"
+        );
+        assert_eq!(compact_numbers("step 20000 of 30000 (0.25 µs)"), "step 20000 of 30000 (0.25 µs)");
+        assert_eq!(
+            ParamError::new("run.dt", 1e300, "(0, 10]").to_string(),
+            "invalid `run.dt` = 1e300: allowed (0, 10]"
+        );
     }
 }

@@ -5,7 +5,8 @@
 //! BDF order, the particle count).
 //!
 //! Layout, little-endian: magic `BLCKPT01`, role name length u32 and bytes, step u64, scene
-//! hash u64, payload length u64, CRC-32 of the payload u32, then the payload.
+//! hash u64, payload length u64, CRC-32 u32 (of the fields after the magic and the payload),
+//! then the payload.
 
 const MAGIC: &[u8; 8] = b"BLCKPT01";
 
@@ -26,9 +27,18 @@ pub fn seal(e: &Envelope, payload: &[u8]) -> Vec<u8> {
     b.extend_from_slice(&e.step.to_le_bytes());
     b.extend_from_slice(&e.scene_hash.to_le_bytes());
     b.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    b.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+    let crc = checksum(&b[MAGIC.len()..], payload);
+    b.extend_from_slice(&crc.to_le_bytes());
     b.extend_from_slice(payload);
     b
+}
+
+/// CRC-32 of the header fields after the magic and of the payload.
+fn checksum(header: &[u8], payload: &[u8]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(header);
+    h.update(payload);
+    h.finalize()
 }
 
 /// The envelope and payload of a file's bytes; `Ok((None, bytes))` for a file written before
@@ -53,12 +63,13 @@ pub fn open(bytes: &[u8]) -> Result<(Option<Envelope>, &[u8]), String> {
     let step = u64_of(take(8)?);
     let scene_hash = u64_of(take(8)?);
     let len = u64_of(take(8)?);
+    let header_end = MAGIC.len() + 4 + role_len + 24;
     let crc = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes"));
     let payload = &bytes[at..];
     if payload.len() as u64 != len {
         return Err(format!("truncated or padded: {} bytes of state where the header says {len}", payload.len()));
     }
-    let got = crc32fast::hash(payload);
+    let got = checksum(&bytes[MAGIC.len()..header_end], payload);
     if got != crc {
         return Err(format!("checksum mismatch (saved {crc:#010x}, computed {got:#010x}): the file is corrupted"));
     }
@@ -77,7 +88,7 @@ mod tests {
         assert_eq!(open(&sealed).unwrap(), (Some(e), &payload[..]));
         assert!(open(&sealed[..sealed.len() - 1]).unwrap_err().contains("truncated"));
         assert!(open(&sealed[..20]).unwrap_err().contains("truncated"));
-        for i in [60, sealed.len() / 2, sealed.len() - 1] {
+        for i in [9, 20, 60, sealed.len() / 2, sealed.len() - 1] {
             let mut flipped = sealed.clone();
             flipped[i] ^= 4;
             assert!(open(&flipped).unwrap_err().contains("checksum"), "a flip at {i} passed");
