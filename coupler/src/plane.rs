@@ -18,12 +18,21 @@ pub enum RunError {
     Transport { step: u64, cause: TransportError },
     #[error("step {step}: {cause}")]
     Process { step: u64, cause: SuperviseError },
-    #[error("step {step}: the {role} solver reported: {quantity}[{index}] = {value}: {message}")]
+    #[error("{}", solver_report(.step, .role, .quantity, .index, .value, .message))]
     Solver { step: u64, role: Role, quantity: String, index: u64, value: f64, message: String },
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
     #[error("{0}")]
     Io(String),
+}
+
+/// A solver's error as one sentence: the step, the role, the quantity (with its index when
+/// it has one: `u64::MAX` means none) and value, and the solver's message without the step it
+/// repeats.
+fn solver_report(step: &u64, role: &Role, quantity: &str, index: &u64, value: &f64, message: &str) -> String {
+    let at = if *index == u64::MAX { String::new() } else { format!("[{index}]") };
+    let message = message.strip_prefix(&format!("step {step}: ")).unwrap_or(message);
+    format!("step {step}: the {role} solver reported {quantity}{at} = {value:e}: {message}")
 }
 
 impl RunError {
@@ -260,5 +269,30 @@ impl Plane {
         let ctl = Control { command: Command::Stop as u32, targets: self.all(), step, ..Control::default() };
         let _ = self.send(&ctl);
         let _ = self.supervisor.shutdown(grace);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solver_reports_name_the_index_only_when_there_is_one() {
+        let e = |index, message: &str| {
+            RunError::Solver {
+                step: 1,
+                role: Role::Fluid,
+                quantity: "cfl".into(),
+                index,
+                value: 1.668,
+                message: message.into(),
+            }
+            .to_string()
+        };
+        assert_eq!(
+            e(83096, "step 1: CFL 1.6680 at node 83096 exceeds 0.5"),
+            "step 1: the fluid solver reported cfl[83096] = 1.668e0: CFL 1.6680 at node 83096 exceeds 0.5"
+        );
+        assert_eq!(e(u64::MAX, "too large"), "step 1: the fluid solver reported cfl = 1.668e0: too large");
     }
 }
