@@ -269,26 +269,20 @@ pub fn read_all(path: &Path) -> Result<Vec<(String, u64, Vec<u8>)>, RecordError>
     Ok(s.messages.iter().map(|m| (s.topic(m).to_string(), m.log_time, m.data.to_vec())).collect())
 }
 
-/// The `bedload` metadata record of a recording (read up to the first damage, if any: the
-/// record is written first, so a recording cut short still names its scene).
+/// The `bedload` metadata record of a recording (an error, like [`read_all`], when the
+/// recording is damaged: a flipped byte may be in the metadata itself).
 pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, RecordError> {
     let bytes = read_file(path)?;
     let s = scan(&bytes);
+    if let Some(d) = &s.damage {
+        return Err(damaged(path, &s, d));
+    }
     match s.metadata.into_iter().find(|m| m.name == "bedload") {
         Some(m) => Ok(m.metadata),
-        None => match &s.damage {
-            Some(d) => Err(RecordError::Damaged {
-                path: path.display().to_string(),
-                offset: d.offset,
-                len: s.len,
-                cause: d.cause.clone(),
-                intact: "no `bedload` metadata record before it".into(),
-            }),
-            None => Err(RecordError::Write {
-                path: path.display().to_string(),
-                detail: "no `bedload` metadata record (not a bedload recording)".into(),
-            }),
-        },
+        None => Err(RecordError::Write {
+            path: path.display().to_string(),
+            detail: "no `bedload` metadata record (not a bedload recording)".into(),
+        }),
     }
 }
 
@@ -414,7 +408,7 @@ mod tests {
         assert!(d.cause.contains("placeholder"), "{}", d.cause);
         let err = read_all(&cut).unwrap_err().to_string();
         assert!(err.contains(&format!("at byte {}", d.offset)) && err.contains("last control is step 2"), "{err}");
-        assert_eq!(read_metadata(&cut).unwrap()["scene"], "x = 1");
+        assert!(read_metadata(&cut).is_err());
         let fixed = dir.join("fixed.mcap");
         let r = recover(&cut, &fixed).unwrap();
         assert_eq!((r.messages, r.steps), (6, Some((0, 2))));
@@ -463,7 +457,7 @@ mod tests {
     }
 
     #[test]
-    fn recording_reads_back_with_metadata_and_survives_truncation() {
+    fn recording_reads_back_with_metadata_and_refuses_truncation() {
         let (dir, path, rec) = scratch_recorder("rec", &[("scene", "x = 1")]);
         record_steps(&rec, 0..5, 100);
         let stats = rec.finish().unwrap();
@@ -477,7 +471,7 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let cut = dir.join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-        assert!(read_metadata(&cut).is_ok());
+        assert!(matches!(read_metadata(&cut), Err(RecordError::Damaged { .. })));
         assert!(matches!(read_all(&cut), Err(RecordError::Damaged { .. })));
         std::fs::remove_dir_all(&dir).unwrap();
     }

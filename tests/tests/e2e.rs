@@ -295,28 +295,13 @@ fn solver_executables_swap_in_through_the_schema() {
     }
 }
 
-/// The child of `parent` serving `role`, found through /proc.
-fn solver_pid(parent: u32, role: &str) -> Option<u32> {
-    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;
-    children.split_whitespace().filter_map(|p| p.parse().ok()).find(|pid: &u32| {
-        std::fs::read(format!("/proc/{pid}/cmdline"))
-            .map(|c| String::from_utf8_lossy(&c).replace('\0', " ").contains(&format!("--role {role}")))
-            .unwrap_or(false)
-    })
-}
-
 #[test]
 fn sigkill_of_either_solver_stops_the_run_cleanly() {
     for role in ["particle", "fluid"] {
         let dir = scratch(&format!("kill-{role}"));
         let scene = write(&dir, "scene.toml", &tracer_scene(1_000_000, "sequential", 0.02));
         let out = dir.join("out");
-        let child = Command::new(coupler())
-            .args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let child = spawn_run(&scene, &out);
         // Let it step for a while, then kill the solver.
         let t0 = Instant::now();
         let pid = loop {
@@ -551,9 +536,13 @@ fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
     let state = steps("particle/state");
     assert!(state.len() > 10, "too few steps kept: {}", text(&o));
     assert_eq!(state, (0..state.len() as u64).collect::<Vec<_>>(), "every step up to the kill, none missing");
-    // the advances kept are the steps whose state was kept: nothing of a kept step is lost
+    // every complete step kept (both roles' advances) has its state; the particle half of
+    // the step the kill cut may be kept too
     let last = *state.last().unwrap();
-    assert!(text(&o).contains(&format!("to step {last} (")), "{}", text(&o));
+    let kept = text(&o);
+    let to: u64 =
+        kept.split(" to step ").nth(1).and_then(|r| r.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();
+    assert!(last == to || last == to + 1, "state to {last}: {kept}");
     let o = replay(&fixed);
     let t = text(&o);
     assert!(!o.status.success() && t.contains("without the run's stop") && t.contains("identical up to there"), "{t}");

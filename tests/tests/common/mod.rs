@@ -172,3 +172,23 @@ with open(sys.argv[1], "rb") as f:
     meta = {m.name: sorted(m.metadata.keys()) for m in r.iter_metadata()}
 print(json.dumps({"steps": steps, "meta": meta}))
 "#;
+
+/// The child of `parent` serving `role`, found through /proc.
+pub fn solver_pid(parent: u32, role: &str) -> Option<u32> {
+    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;
+    children.split_whitespace().filter_map(|p| p.parse().ok()).find(|pid: &u32| {
+        std::fs::read(format!("/proc/{pid}/cmdline"))
+            .map(|c| String::from_utf8_lossy(&c).replace('\0', " ").contains(&format!("--role {role}")))
+            .unwrap_or(false)
+    })
+}
+
+/// `coupler run SCENE --out OUT --quiet` started in the background, its output piped.
+pub fn spawn_run(scene: &Path, out: &Path) -> std::process::Child {
+    Command::new(coupler())
+        .args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("coupler starts")
+}
