@@ -171,8 +171,8 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     )?;
     let mut subs = Vec::new();
     for &s in &streams {
-        let svc = plane.endpoint.field_service(s).map_err(|cause| RunError::Transport { step: 0, cause })?;
-        subs.push(FieldSubscriber::new(&svc, s.name()).map_err(|cause| RunError::Transport { step: 0, cause })?);
+        let svc = plane.endpoint.field_service(s).map_err(|cause| RunError::Transport { step: None, cause })?;
+        subs.push(FieldSubscriber::new(&svc, s.name()).map_err(|cause| RunError::Transport { step: None, cause })?);
     }
     for &r in &roles {
         let exe = match r {
@@ -193,7 +193,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             }
             args.extend(["--restore".into(), file.display().to_string()]);
         }
-        plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
+        plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: None, cause })?;
     }
 
     let start = launch.restart.as_ref().map_or(0, |r| r.1);
@@ -350,7 +350,7 @@ impl Driver<'_> {
     fn drain(&mut self, step: u64) -> Result<(), RunError> {
         let t0 = Instant::now();
         for sub in &self.streams {
-            while let Some(sample) = sub.receive().map_err(|cause| RunError::Transport { step, cause })? {
+            while let Some(sample) = sub.receive().map_err(|cause| RunError::Transport { step: Some(step), cause })? {
                 let h = *sample.user_header();
                 let scheduled = h.step % self.scene.record.fields_every == 0;
                 // Only the full fields are on `fields_every`; the grid, the state and the bed

@@ -14,16 +14,22 @@ use transport::{Endpoint, RunPrefix, TransportError, Wake};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("step {step}: {cause}")]
-    Transport { step: u64, cause: TransportError },
-    #[error("step {step}: {cause}")]
-    Process { step: u64, cause: SuperviseError },
+    /// `step` is `None` at set-up (before the first step's handshake).
+    #[error("{}: {cause}", at(.step))]
+    Transport { step: Option<u64>, cause: TransportError },
+    #[error("{}: {cause}", at(.step))]
+    Process { step: Option<u64>, cause: SuperviseError },
     #[error("{}", solver_report(.step, .role, .quantity, .index, .value, .message))]
     Solver { step: u64, role: Role, quantity: String, index: u64, value: f64, message: String },
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
     #[error("{0}")]
     Io(String),
+}
+
+/// Where a run stopped: at a step, or at set-up (a restart's set-up is not "step 0").
+fn at(step: &Option<u64>) -> String {
+    step.map_or_else(|| "set-up".to_string(), |s| format!("step {s}"))
 }
 
 /// A solver's error as one sentence: the step, the role, the quantity (with its index when
@@ -39,9 +45,8 @@ impl RunError {
     /// The step at which the run stopped, where one applies.
     pub fn step(&self) -> Option<u64> {
         match self {
-            RunError::Transport { step, .. } | RunError::Process { step, .. } | RunError::Solver { step, .. } => {
-                Some(*step)
-            }
+            RunError::Transport { step, .. } | RunError::Process { step, .. } => *step,
+            RunError::Solver { step, .. } => Some(*step),
             _ => None,
         }
     }
@@ -162,7 +167,7 @@ impl Plane {
         roles: &[Role],
         (timeout, setup_timeout): (Duration, Duration),
     ) -> Result<Self, RunError> {
-        let at0 = |cause| RunError::Transport { step: 0, cause };
+        let at0 = |cause| RunError::Transport { step: None, cause };
         let endpoint = Endpoint::join(prefix, "coupler", scene_hash).map_err(at0)?;
         let waiter = Waiter::new(&endpoint, Wake::Coupler).map_err(at0)?;
         let control = MessagePublisher::new(endpoint.control_service().map_err(at0)?, "control").map_err(at0)?;
@@ -182,7 +187,7 @@ impl Plane {
 
     /// Publishes a command and wakes its targets.
     pub fn send(&self, ctl: &Control) -> Result<(), RunError> {
-        let at = |cause| RunError::Transport { step: ctl.step, cause };
+        let at = |cause| RunError::Transport { step: Some(ctl.step), cause };
         self.control.send(*ctl).map_err(at)?;
         for (r, _, waker) in &self.status {
             if ctl.targets & bit(*r) != 0 {
@@ -205,6 +210,8 @@ impl Plane {
         let mut pending = targets;
         let mut got = Vec::new();
         let what = format!("{kind:?} at step {step}");
+        // the set-up's wait (Ready) is not a step's
+        let step_of = |e_step: u64| (kind != StatusKind::Ready).then_some(e_step);
         while pending != 0 {
             let Plane { endpoint, waiter, status, supervisor, .. } = self;
             let mut died = None;
@@ -233,13 +240,13 @@ impl Plane {
             );
             let (role, s) = match (next, died) {
                 (Ok(g), _) => g,
-                (Err(_), Some(cause)) => return Err((RunError::Process { step, cause }, got)),
+                (Err(_), Some(cause)) => return Err((RunError::Process { step: step_of(step), cause }, got)),
                 (Err(TransportError::Timeout { what, waited }), None) => {
                     let what = format!("{what} (pending: {})", names(pending));
                     let cause = TransportError::Timeout { what, waited };
-                    return Err((RunError::Transport { step, cause }, got));
+                    return Err((RunError::Transport { step: step_of(step), cause }, got));
                 }
-                (Err(cause), None) => return Err((RunError::Transport { step, cause }, got)),
+                (Err(cause), None) => return Err((RunError::Transport { step: step_of(step), cause }, got)),
             };
             got.push((role, s));
             match StatusKind::from_u32(s.kind) {
@@ -257,7 +264,10 @@ impl Plane {
                 Some(k) if k == kind && s.step == step => pending &= !bit(role),
                 other => {
                     let what = format!("{role} solver sent {other:?} for step {} while {what} was expected", s.step);
-                    return Err((RunError::Transport { step, cause: TransportError::Protocol { what } }, got));
+                    return Err((
+                        RunError::Transport { step: step_of(step), cause: TransportError::Protocol { what } },
+                        got,
+                    ));
                 }
             }
         }

@@ -164,7 +164,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         &[role],
         (Duration::from_secs_f64(scene.run.timeout), Duration::from_secs_f64(scene.run.setup_timeout)),
     )?;
-    let at0 = |cause| RunError::Transport { step: 0, cause };
+    let at0 = |cause| RunError::Transport { step: None, cause };
     let mut publishers = BTreeMap::new();
     for &s in &fed {
         let len = samples
@@ -191,7 +191,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         scene.run.timeout.max(scene.run.setup_timeout),
         Some(&opts.work.join("checkpoints")),
     ));
-    plane.supervisor.spawn(role, &exe, &args).map_err(|cause| RunError::Process { step: 0, cause })?;
+    plane.supervisor.spawn(role, &exe, &args).map_err(|cause| RunError::Process { step: None, cause })?;
 
     let mut report = ReplayReport {
         driven: role.name().into(),
@@ -260,7 +260,7 @@ fn drive(
                     out.copy_from_slice(&p);
                     Ok::<(), ()>(())
                 })
-                .map_err(|cause| RunError::Transport { step: ctl.step, cause })?
+                .map_err(|cause| RunError::Transport { step: Some(ctl.step), cause })?
                 .expect("infallible fill");
             *last = Some(want);
         }
@@ -274,7 +274,9 @@ fn drive(
         plane.await_status(me, kind, out_step).map_err(|(e, _)| e)?;
         for (stream, sub) in subscribers {
             let mut seen = false;
-            while let Some(sample) = sub.receive().map_err(|cause| RunError::Transport { step: out_step, cause })? {
+            while let Some(sample) =
+                sub.receive().map_err(|cause| RunError::Transport { step: Some(out_step), cause })?
+            {
                 let h = *sample.user_header();
                 seen |= h.step == out_step;
                 let Some(recorded) = samples.get(&(stream.name().to_string(), h.step)) else {

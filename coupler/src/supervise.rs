@@ -2,15 +2,18 @@
 //! died or hangs ends the run with a clear message naming it").
 
 use schemas::solver::Role;
+use std::io::{BufRead, BufReader, Write};
 use std::os::unix::process::ExitStatusExt;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, ChildStderr, Command, Stdio};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SuperviseError {
     #[error("cannot start the {role} solver `{exe}`: {source}")]
     Spawn { role: Role, exe: String, source: std::io::Error },
+    /// `how`: the exit status, and the last error line the solver printed.
     #[error("the {role} solver (`{exe}`, pid {pid}) {how}")]
     Exited { role: Role, exe: String, pid: u32, how: String },
 }
@@ -21,6 +24,33 @@ struct Solver {
     role: Role,
     exe: String,
     child: Child,
+    /// The thread that forwards the solver's stderr; it returns the last error line.
+    stderr: Option<JoinHandle<Option<String>>>,
+}
+
+impl Solver {
+    /// How the solver ended: `status`, and the last error line it printed (read once it
+    /// has exited: the pipe is then closed).
+    fn how(&mut self, status: std::process::ExitStatus) -> String {
+        let said = self.stderr.take().and_then(|h| h.join().ok().flatten());
+        format!("{}{}", describe(status), said.map(|l| format!(", saying: {l}")).unwrap_or_default())
+    }
+}
+
+/// Forwards a solver's stderr to ours line by line, each line whole and prefixed with the
+/// role (two solvers' messages never run together), and keeps the last line that reports an
+/// error (`error:`) without its `coupler: error: ` lead.
+fn forward(role: Role, from: ChildStderr) -> std::io::Result<JoinHandle<Option<String>>> {
+    std::thread::Builder::new().name(format!("{role}-stderr")).spawn(move || {
+        let mut last = None;
+        for line in BufReader::new(from).lines().map_while(Result::ok) {
+            let _ = writeln!(std::io::stderr().lock(), "[{role}] {line}");
+            if let Some(at) = line.find("error: ") {
+                last = Some(line[at + "error: ".len()..].to_string());
+            }
+        }
+        last
+    })
 }
 
 /// Owns the solver processes; kills whatever is left when dropped.
@@ -41,13 +71,12 @@ fn describe(status: std::process::ExitStatus) -> String {
 
 impl Supervisor {
     pub fn spawn(&mut self, role: Role, exe: &PathBuf, args: &[String]) -> Result<u32, SuperviseError> {
-        let child = Command::new(exe)
-            .args(args)
-            .stdin(Stdio::null())
-            .spawn()
-            .map_err(|source| SuperviseError::Spawn { role, exe: exe.display().to_string(), source })?;
+        let spawn_err = |source| SuperviseError::Spawn { role, exe: exe.display().to_string(), source };
+        let mut child =
+            Command::new(exe).args(args).stdin(Stdio::null()).stderr(Stdio::piped()).spawn().map_err(spawn_err)?;
+        let stderr = child.stderr.take().map(|e| forward(role, e)).transpose().map_err(spawn_err)?;
         let pid = child.id();
-        self.solvers.push(Solver { role, exe: exe.display().to_string(), child });
+        self.solvers.push(Solver { role, exe: exe.display().to_string(), child, stderr });
         Ok(pid)
     }
 
@@ -63,7 +92,7 @@ impl Supervisor {
                     role: s.role,
                     exe: s.exe.clone(),
                     pid: s.child.id(),
-                    how: describe(status),
+                    how: s.how(status),
                 });
             }
         }
@@ -80,7 +109,8 @@ impl Supervisor {
                 match s.child.try_wait() {
                     Ok(Some(status)) => {
                         if !status.success() {
-                            problems.push(format!("{} solver {}", s.role, describe(status)));
+                            let how = s.how(status);
+                            problems.push(format!("{} solver {how}", s.role));
                         }
                         break;
                     }

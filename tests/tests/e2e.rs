@@ -175,7 +175,15 @@ fn a_damaged_checkpoint_is_reported_with_its_cause() {
     flipped[bytes.len() / 2] ^= 1;
     std::fs::write(&f, &flipped).unwrap();
     let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
-    assert!(!o.status.success() && text(&o).contains("checksum mismatch"), "{}", text(&o));
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("checksum mismatch"), "{t}");
+    // the child's cause reaches the coupler's own message (one line, at set-up, not "step 0"),
+    // the summary, and the child's lines come whole, prefixed with its role
+    let last = t.lines().rfind(|l| l.starts_with("coupler: error:")).unwrap_or_default();
+    assert!(last.contains("set-up: the fluid solver") && last.contains("saying:") && last.contains("checksum"), "{t}");
+    assert!(t.lines().any(|l| l.starts_with("[fluid] ") && l.contains("checksum mismatch")), "{t}");
+    let summary = std::fs::read_to_string(part.join("summary.json")).unwrap();
+    assert!(summary.contains("\"failed\"") && summary.contains("checksum mismatch"), "{summary}");
     std::fs::write(&f, std::fs::read(ckpt.join("particle-00000010.ckpt")).unwrap()).unwrap();
     let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
     assert!(!o.status.success() && text(&o).contains("written by the particle solver"), "{}", text(&o));

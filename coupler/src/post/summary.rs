@@ -15,8 +15,8 @@ const MPM_DATA: &str = include_str!("../../data/Meyer-Peter_Muller_1948_data.csv
 /// relative change of ⟨q_x⟩ in %, or `None` where it says only "little change"). First each
 /// case against EL3 — stated for EL3e, EL3b, EL3c; implied for EL3a (1.21 × 0.60), EL3f
 /// (0.57 × EL3c ≈ EL3) and EL3d (1.15 × 0.57) by chaining the paper's pairwise changes —
-/// then the pairs the paper states.
-pub const TABLE4: [(&str, &str, Option<f64>); 9] = [
+/// then the pairs the paper states (EL3d against EL3a: "nearly the same").
+pub const TABLE4: [(&str, &str, Option<f64>); 10] = [
     ("EL3a", "EL3", Some(-27.0)),
     ("EL3b", "EL3", Some(-68.0)),
     ("EL3c", "EL3", None),
@@ -26,6 +26,7 @@ pub const TABLE4: [(&str, &str, Option<f64>); 9] = [
     ("EL3a", "EL3e", Some(21.0)),
     ("EL3f", "EL3c", Some(-43.0)),
     ("EL3d", "EL3f", Some(15.0)),
+    ("EL3d", "EL3a", None),
 ];
 
 /// Analyses the recordings (legs of one scene join into one case) over the window; writes
