@@ -2,7 +2,7 @@
 //! keyed by step number, sequential or parallel, every wait event-based with a timeout,
 //! every stream recorded.
 
-use crate::plane::{Plane, RunError, bit, control_json, serve_args, status_json};
+use crate::plane::{CleanUp, Plane, RunError, bit, control_json, serve_args, status_json};
 use crate::record::{Entry, RecordStats, Recorder, field_bytes};
 use crate::scene::{CouplingScheme, Scene};
 use schemas::solver::Role;
@@ -155,8 +155,21 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         eprintln!("coupler: removed the shared-memory files of a killed run ({stale})");
     }
     let prefix = RunPrefix::unique();
+    let _clean_up = CleanUp(&prefix);
     let roles = roles(scene);
     let streams = streams(scene);
+
+    // a restart's checkpoints exist before anything is started
+    let mut restore = std::collections::HashMap::new();
+    if let Some((dir, step)) = &launch.restart {
+        for &r in &roles {
+            let file = dir.join(transport::shell::checkpoint_name(r.name(), *step));
+            if !file.is_file() {
+                return Err(RunError::Io(format!("restart: no {r} checkpoint {}", file.display())));
+            }
+            restore.insert(r, file);
+        }
+    }
 
     let mut topics: Vec<&'static str> = vec!["control"];
     topics.extend(roles.iter().map(|r| status_topic(*r)));
@@ -186,11 +199,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
             scene.run.timeout.max(scene.run.setup_timeout),
             Some(&launch.checkpoint_dir),
         );
-        if let Some((dir, step)) = &launch.restart {
-            let file = dir.join(transport::shell::checkpoint_name(r.name(), *step));
-            if !file.is_file() {
-                return Err(RunError::Io(format!("restart: no {r} checkpoint {}", file.display())));
-            }
+        if let Some(file) = restore.get(&r) {
             args.extend(["--restore".into(), file.display().to_string()]);
         }
         plane.supervisor.spawn(r, exe, &args).map_err(|cause| RunError::Process { step: None, cause })?;
@@ -223,10 +232,6 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
     let record = c.recorder.close()?;
     let summary = c.summary(Some(record), result.as_ref().err());
     c.write_summary(&summary)?;
-    drop(c);
-    if let Err(e) = prefix.clean_up() {
-        eprintln!("coupler: warning: {e}");
-    }
     result.map(|_| summary)
 }
 

@@ -52,6 +52,20 @@ impl RunError {
     }
 }
 
+/// Removes a run's iceoryx2 files when dropped: on every exit of the function that holds it,
+/// early errors included. Declare it right after the prefix, before the plane, so that it
+/// drops last (after the supervisor has killed and waited for the solvers). A killed coupler
+/// leaves its files to the next run's [`RunPrefix::clean_stale`].
+pub struct CleanUp<'a>(pub &'a RunPrefix);
+
+impl Drop for CleanUp<'_> {
+    fn drop(&mut self) {
+        if let Err(e) = self.0.clean_up() {
+            eprintln!("coupler: warning: {e}");
+        }
+    }
+}
+
 /// The `targets` bit of a role.
 pub fn bit(role: Role) -> u32 {
     1 << role as u32

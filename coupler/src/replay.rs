@@ -3,7 +3,7 @@
 //! (docs/design.md, "Recording and replay").
 
 use crate::handshake::{roles, streams};
-use crate::plane::{Plane, RunError, bit, control_from_json, serve_args};
+use crate::plane::{CleanUp, Plane, RunError, bit, control_from_json, serve_args};
 use crate::record::{field_bytes, parse_field_bytes, read_all, read_metadata};
 use crate::scene::Scene;
 use schemas::FieldMask;
@@ -158,6 +158,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     let scene_path = opts.work.join("scene.toml");
     std::fs::write(&scene_path, scene.to_toml()).map_err(|e| ioerr(&e))?;
     let prefix = RunPrefix::unique();
+    let clean_up = CleanUp(&prefix);
     let mut plane = Plane::open(
         &prefix,
         scene.hash(),
@@ -208,9 +209,7 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         _ => plane.abort(report.steps, Duration::from_millis(500)),
     }
     drop((plane, publishers, subscribers));
-    if let Err(e) = prefix.clean_up() {
-        eprintln!("coupler: warning: {e}");
-    }
+    drop(clean_up);
     result?;
     if !stopped && report.divergence.is_none() {
         // a run that failed or was killed: what was compared matches, but the recording does

@@ -174,9 +174,11 @@ fn a_damaged_checkpoint_is_reported_with_its_cause() {
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 2] ^= 1;
     std::fs::write(&f, &flipped).unwrap();
-    let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
+    let (o, pid) =
+        run_coupler_pid(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
     let t = text(&o);
     assert!(!o.status.success() && t.contains("checksum mismatch"), "{t}");
+    assert!(shm_files_of(pid).is_empty(), "a failed set-up leaves {:?}", shm_files_of(pid));
     // the child's cause reaches the coupler's own message (one line, at set-up, not "step 0"),
     // the summary, and the child's lines come whole, prefixed with its role
     let last = t.lines().rfind(|l| l.starts_with("coupler: error:")).unwrap_or_default();
@@ -187,6 +189,11 @@ fn a_damaged_checkpoint_is_reported_with_its_cause() {
     std::fs::write(&f, std::fs::read(ckpt.join("particle-00000010.ckpt")).unwrap()).unwrap();
     let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "10"]);
     assert!(!o.status.success() && text(&o).contains("written by the particle solver"), "{}", text(&o));
+    // a missing checkpoint is named, and its early exit leaves no shared memory
+    let (o, pid) =
+        run_coupler_pid(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "5"]);
+    assert!(!o.status.success() && text(&o).contains("no fluid checkpoint"), "{}", text(&o));
+    assert!(shm_files_of(pid).is_empty(), "an early exit leaves {:?}", shm_files_of(pid));
     // a restart past the run's end is refused, not a run of 0 steps
     let o = run_coupler(&["run", s, "--out", part.to_str().unwrap(), "--quiet", "--restart", c, "--from", "20"]);
     assert!(!o.status.success() && text(&o).contains("--from 20"), "{}", text(&o));
@@ -333,11 +340,7 @@ fn sigkill_of_either_solver_stops_the_run_cleanly() {
         // The other solver is gone too, and the recording is readable up to the last step.
         let other = if role == "fluid" { "particle" } else { "fluid" };
         assert!(solver_pid(coupler_pid, other).is_none());
-        let stale: Vec<_> = std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .filter_map(|e| e.ok())
-            .filter(|e| e.file_name().to_string_lossy().starts_with(&format!("bl{coupler_pid}x")))
-            .collect();
+        let stale = shm_files_of(coupler_pid);
         assert!(stale.is_empty(), "{role}: stale shared memory left: {stale:?}");
         let json: serde_json::Value =
             serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[out.join("run.mcap").to_str().unwrap()])).unwrap();
@@ -400,7 +403,7 @@ fn bad_scene_files_give_one_clear_message() {
         ("syntax", "[run\nsteps = 1", "TOML parse error"),
         ("unknown", "[run]\nstepz = 1\n[prescribed_flow]", "unknown field `stepz`"),
         ("type", "[run]\nsteps = 'many'\n[prescribed_flow]", "invalid type"),
-        ("range", "[run]\ndt = 0.0\n[prescribed_flow]", "invalid `run.dt` = 0: allowed a finite value > 0"),
+        ("range", "[run]\ndt = 0.0\n[prescribed_flow]", "invalid `run.dt` = 0: allowed (0, 10]"),
         ("nested", "[prescribed_flow]\nnodes = [1, 4, 4]", "prescribed_flow.nodes[0]"),
         ("dem", "[particles.collision]\ne_n = 0.0", "invalid `particles.collision.e_n` = 0"),
     ];
@@ -556,14 +559,9 @@ fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
     assert!(!o.status.success() && t.contains("without the run's stop") && t.contains("identical up to there"), "{t}");
     // the killed run's lock is gone with it
     // and the next run removes the files the killed one left in /dev/shm
-    let killed = format!("bl{}x", child_pid);
     let short = write(&dir, "short.toml", &tracer_scene(5, "sequential", 0.02));
     let o = run_coupler(&["run", short.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
     assert!(o.status.success(), "{}", text(&o));
-    let stale: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&killed))
-        .collect();
+    let stale = shm_files_of(child_pid);
     assert!(stale.is_empty(), "stale shared memory of the killed run left: {stale:?}");
 }

@@ -91,7 +91,8 @@ mod tests {
         for i in [9, 20, 60, sealed.len() / 2, sealed.len() - 1] {
             let mut flipped = sealed.clone();
             flipped[i] ^= 4;
-            assert!(open(&flipped).unwrap_err().contains("checksum"), "a flip at {i} passed");
+            // a flip in the role's length is caught before the checksum, as a corrupted header
+            assert!(open(&flipped).unwrap_err().contains("corrupted"), "a flip at {i} passed");
         }
         // a file from before envelopes: passed through unchecked
         assert_eq!(open(b"BLSEM001rest").unwrap(), (None, &b"BLSEM001rest"[..]));

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 
 pub fn coupler() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_coupler-e2e"))
@@ -128,6 +128,25 @@ pub fn run_ok(dir: &Path, name: &str, body: &str) -> PathBuf {
 
 pub fn run_coupler(args: &[&str]) -> Output {
     Command::new(coupler()).args(args).output().expect("coupler starts")
+}
+
+/// Runs the coupler and returns its output and pid (for [`shm_files_of`]).
+pub fn run_coupler_pid(args: &[&str]) -> (Output, u32) {
+    let child = Command::new(coupler()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn();
+    let child = child.expect("coupler starts");
+    let pid = child.id();
+    (child.wait_with_output().expect("coupler ends"), pid)
+}
+
+/// The files in `/dev/shm` of the runs of the coupler with pid `pid` (its run prefixes are
+/// `bl<pid>x<hex>_`).
+pub fn shm_files_of(pid: u32) -> Vec<String> {
+    let lead = format!("bl{pid}x");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| Some(e.ok()?.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with(&lead))
+        .collect()
 }
 
 pub fn text(o: &Output) -> String {
