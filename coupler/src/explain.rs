@@ -31,6 +31,7 @@ pub fn explain(scene: &Scene) -> Value {
         re_tau = Some(scene.domain.re_tau);
         grid_points = Some(d.grid_points);
         put("element_points", json!(d.element_points));
+        put("fluid_memory_gb", json!(cfg.memory_estimate() / 1e9));
         put("min_spacing", json!(d.min_spacing));
         put("dt_cfl", json!(cfg.dt_limit([U_CFL, 0.0, 0.0])));
         put("dt_cfl_velocity", json!(U_CFL));

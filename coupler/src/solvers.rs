@@ -22,6 +22,7 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
             }
             if let Some(f) = &scene.fluid {
                 let cfg = f.validate()?;
+                fits_in_memory(cfg.memory_estimate())?;
                 let initial = cfg.params.initial.clone();
                 let mut role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
@@ -60,5 +61,35 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
             }
             Err(ParamError::new("particles", "absent", "a [particles] section"))
         }
+    }
+}
+
+/// Refuses a fluid whose estimated memory exceeds what this machine has available
+/// (`MemAvailable` of /proc/meminfo; no check where it cannot be read), before allocating it.
+fn fits_in_memory(bytes: f64) -> Result<(), ParamError> {
+    let available = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        let line = m.lines().find(|l| l.starts_with("MemAvailable:"))?;
+        line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb * 1024.0)
+    });
+    match available {
+        Some(a) if bytes > a => Err(ParamError::new(
+            "fluid",
+            format!("a mesh of ≈ {:.1} GB", bytes / 1e9),
+            format!("at most the {:.1} GB this machine has available: fewer elements or a lower order", a / 1e9),
+        )),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fits_in_memory;
+
+    #[test]
+    fn a_fluid_larger_than_the_machine_is_refused_before_it_is_built() {
+        let e = fits_in_memory(1e18).unwrap_err();
+        assert_eq!(e.key, "fluid");
+        assert!(e.value.contains("1000000000.0 GB") && e.allowed.contains("available"), "{e}");
+        assert!(fits_in_memory(1e6).is_ok());
     }
 }

@@ -209,6 +209,14 @@ pub struct MeshNumbers {
     pub min_spacing: [f64; 3],
 }
 
+/// Resident memory of the fluid solver per unique grid node (fields, BDF history, workspace),
+/// measured: 119 MB at 90 160 nodes (`scenes/scaled/el3-n7.toml`, order 7, 2 threads).
+pub const BYTES_PER_NODE: f64 = 1.32e3;
+
+/// Most nodes along one axis (fdm.rs: dense n × n bases, an O(n³) eigensolve per axis); the
+/// paper's mesh has 331.
+pub const AXIS_NODES_MAX: usize = 4097;
+
 impl FluidParams {
     /// The one validation pass; errors name the key (`fluid.<key>`), the value and the range.
     pub fn validate(&self) -> Result<FluidConfig, ParamError> {
@@ -287,10 +295,29 @@ impl FluidParams {
                 return Err(ParamError::new("initial.floor", floor, "0 unless initial.base = \"reichardt\""));
             }
         }
-        // Memory is ~300 B per unique node: cap the grid well above the paper's 15.7 M.
+        // The fast-diagonalisation solver holds dense bases per axis (fdm.rs): cap each axis.
+        for (k, (e, extra), axis) in [("ex", (self.ex, 0), "x"), ("ey", (self.ey, 0), "y"), ("ez", (self.ez, 1), "z")] {
+            let n = e * self.order + extra;
+            if n > AXIS_NODES_MAX {
+                return Err(ParamError::new(
+                    k,
+                    format!("{e} (with order = {}: {n} nodes along {axis})", self.order),
+                    format!(
+                        "at most {AXIS_NODES_MAX} nodes per axis: the fast-diagonalisation solver stores dense n × n \
+                         bases per axis and factors them in O(n³)"
+                    ),
+                ));
+            }
+        }
+        // cap the grid well above the paper's 15.7 M unique nodes
         let nodes = (self.ex * self.order) as f64 * (self.ey * self.order) as f64 * (self.ez * self.order + 1) as f64;
         if nodes > 5e8 {
-            return Err(ParamError::new("ex·ey·ez", format!("{} unique nodes", nodes), "at most 5e8 nodes (≈ 150 GB)"));
+            let gb = nodes * BYTES_PER_NODE / 1e9;
+            return Err(ParamError::new(
+                "ex·ey·ez",
+                format!("{nodes:e} unique nodes (≈ {gb:.0} GB)"),
+                "at most 5e8 nodes",
+            ));
         }
         Ok(FluidConfig { params: self.clone(), nu: 1.0 / self.domain.re_tau, z_bounds })
     }
@@ -312,6 +339,16 @@ impl FluidConfig {
             element_points: p.ex * p.ey * p.ez * (n + 1).pow(3),
             min_spacing,
         }
+    }
+
+    /// The solver's memory in bytes, estimated: [`BYTES_PER_NODE`] per unique node, and the
+    /// fast-diagonalisation bases (three solvers, S and Sᵀ per axis, and the construction's
+    /// four dense matrices of the largest axis).
+    pub fn memory_estimate(&self) -> f64 {
+        let p = &self.params;
+        let n = [p.ex * p.order, p.ey * p.order, p.ez * p.order + 1].map(|n| (n * n) as f64);
+        let dense = 3.0 * 2.0 * n.iter().sum::<f64>() + 4.0 * n.iter().copied().fold(0.0, f64::max);
+        BYTES_PER_NODE * self.derived().grid_points as f64 + 8.0 * dense
     }
 
     /// Largest Δt with CFL ≤ cfl_max for a uniform velocity of magnitude `u` along each
@@ -361,6 +398,25 @@ mod tests {
         assert_eq!((e.key.as_str(), e.value.as_str()), ("fluid.pcg_tol", "0.0000000000000001"));
         assert!(e.allowed.contains("[1e-14, 0.1]"), "{}", e.allowed);
         assert!(FluidParams { splitting: Splitting::PnPn2, ..Default::default() }.validate().is_ok());
+        // meshes `explain` accepted and the solver could not build (issue 16): an allocation
+        // panic (order 16, ez = 2000: a dense 32 001² basis along z) and an abort (ex = 100 000)
+        let e = FluidParams { order: 16, ez: 2000, z_stretch: 1.0, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.key, "fluid.ez");
+        assert!(e.value.contains("32001 nodes along z") && e.allowed.contains("at most 4097"), "{e}");
+        let e = FluidParams { ex: 100_000, ..Default::default() }.validate().unwrap_err();
+        assert!(e.key == "fluid.ex" && e.value.contains("along x"), "{e}");
+    }
+
+    /// The memory estimate grows with the nodes and with the square of the longest axis.
+    #[test]
+    fn memory_estimate_counts_nodes_and_dense_bases() {
+        let small = FluidParams { ex: 4, ey: 5, ez: 13, order: 7, ..Default::default() }.validate().unwrap();
+        let e = small.memory_estimate();
+        let nodes = small.derived().grid_points as f64;
+        assert!(e > BYTES_PER_NODE * nodes && e < 1.1 * BYTES_PER_NODE * nodes, "{e}");
+        let long = FluidParams { ex: 4, ey: 5, ez: 256, order: 16, ..Default::default() }.validate().unwrap();
+        let nz = (256 * 16 + 1) as f64;
+        assert!(long.memory_estimate() > 8.0 * 10.0 * nz * nz, "{}", long.memory_estimate());
     }
 
     #[test]

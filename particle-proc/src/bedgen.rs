@@ -60,6 +60,17 @@ pub fn hex_layer(cfg: &Config, rng: &mut Rng) -> Particles {
 /// load/η_t) instead of freezing; a strict max-speed criterion would never be met.
 pub const REST_RMS: f64 = 0.01;
 
+/// A sedimentation under way.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleProgress {
+    pub time: f64,
+    /// The time after which it stops whether at rest or not.
+    pub time_max: f64,
+    /// rms speed of the mobile particles relative to the Stokes settling speed (at rest below
+    /// [`REST_RMS`]).
+    pub speed: f64,
+}
+
 /// Outcome of a sedimentation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SettleReport {
@@ -69,8 +80,22 @@ pub struct SettleReport {
     pub final_speed: f64,
 }
 
+/// Above this Shields number the bed settles under the body force of this one: the packing's
+/// geometry does not depend on the weight (only the overlaps, weight/k, do), while the time
+/// to settle grows as Θ (the Stokes settling speed falls as 1/Θ): Θ = 10 took > 90 s here,
+/// Θ = 1e4 did not end. Every shipped scene has Θ ≤ 0.16, settled as before.
+pub const SETTLE_SHIELDS_MAX: f64 = 1.0;
+
 /// Generates the bed of `cfg` (hexagonal layer + sedimentation of `n_particles − layer`).
 pub fn generate(cfg: &Config) -> Result<(Particles, SettleReport), DemError> {
+    generate_with(cfg, &mut |_| {})
+}
+
+/// [`generate`], calling `progress` with the sedimentation's state every 200 steps.
+pub fn generate_with(
+    cfg: &Config,
+    progress: &mut dyn FnMut(&SettleProgress),
+) -> Result<(Particles, SettleReport), DemError> {
     let mut rng = Rng::new(cfg.seed);
     let mut p = hex_layer(cfg, &mut rng);
     let n_fixed = p.len();
@@ -107,7 +132,7 @@ pub fn generate(cfg: &Config) -> Result<(Particles, SettleReport), DemError> {
     }
     // in memory order along the solver's sweep, before and after the particles fall
     spatial_order(&mut p, n_fixed, cfg.d_p);
-    let report = sediment(cfg, &mut p)?;
+    let report = sediment(cfg, &mut p, progress)?;
     spatial_order(&mut p, n_fixed, cfg.d_p);
     Ok((p, report))
 }
@@ -133,9 +158,14 @@ pub fn spatial_order(p: &mut Particles, first: usize, h: f64) {
 }
 
 /// Lets the mobile particles settle in fluid at rest until at rest ([`REST_RMS`], checked every
-/// 200 steps).
-pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemError> {
+/// 200 steps), under the body force of Θ ≤ [`SETTLE_SHIELDS_MAX`].
+pub fn sediment(
+    cfg: &Config,
+    p: &mut Particles,
+    progress: &mut dyn FnMut(&SettleProgress),
+) -> Result<SettleReport, DemError> {
     let mut c = cfg.clone();
+    c.shields = c.shields.min(SETTLE_SHIELDS_MAX);
     c.model = Model {
         undisturbed: false,
         drag: Some(DragLaw::Stokes),
@@ -161,6 +191,7 @@ pub fn sediment(cfg: &Config, p: &mut Particles) -> Result<SettleReport, DemErro
             .map(|i| crate::vec3::dot(dem.particles().v[i], dem.particles().v[i]))
             .sum();
         speed = (v2 / n_mobile).sqrt() / w_s;
+        progress(&SettleProgress { time: dem.time, time_max: t_max, speed });
     }
     let report = SettleReport { steps: dem.steps, time: dem.time, final_speed: speed };
     *p = dem.into_particles();

@@ -75,7 +75,21 @@ impl ParticleRole {
 
     /// Generates the bed (seeded) of validated parameters and builds the role.
     pub fn from_config(cfg: Config) -> Result<Self, DemError> {
-        let (particles, _) = crate::bedgen::generate(&cfg)?;
+        // a long sedimentation says how far it is (every 10 s)
+        let mut said = std::time::Instant::now();
+        let (particles, _) = crate::bedgen::generate_with(&cfg, &mut |s| {
+            if said.elapsed().as_secs_f64() >= 10.0 {
+                said = std::time::Instant::now();
+                eprintln!(
+                    "particle: settling the bed: t = {:.3} (stops by {:.3}), rms speed {:.3} of the settling \
+                     speed (at rest below {})",
+                    s.time,
+                    s.time_max,
+                    s.speed,
+                    crate::bedgen::REST_RMS
+                );
+            }
+        })?;
         Self::new(cfg, particles)
     }
 

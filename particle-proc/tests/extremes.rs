@@ -66,3 +66,22 @@ fn a_bed_stays_stable_under_the_verlet_scheme_at_the_restitution_extremes() {
         assert!((top1 - top0).abs() < 0.2 * d, "e_n = {e}: top moved from {top0} to {top1}");
     }
 }
+
+/// High Shields numbers (issue 16: Θ = 10 took > 90 s to settle its bed, Θ = 1e4 did not end,
+/// the Stokes settling speed falling as 1/Θ): the bed settles under the body force of
+/// Θ = `SETTLE_SHIELDS_MAX`, so Θ = 1e4 gives the very bed of Θ = 1, in the same steps.
+#[test]
+fn beds_of_high_shields_numbers_settle_as_at_the_cap() {
+    use particle_proc::bedgen::SETTLE_SHIELDS_MAX;
+    let bed_at = |shields: f64| {
+        let mut p = ParticleParams::default();
+        let d = p.physics.d_p;
+        (p.domain.lx, p.domain.ly, p.domain.lz, p.bed.n_particles) = (6.0 * d, 6.0 * d, 0.3, Some(120));
+        p.physics.shields = shields;
+        generate(&p.validate().expect("valid")).unwrap_or_else(|e| panic!("Θ = {shields}: {e}"))
+    };
+    let (at_cap, r) = bed_at(SETTLE_SHIELDS_MAX);
+    let (bed, report) = bed_at(1e4);
+    assert_eq!(report, r);
+    assert!(bed.x == at_cap.x, "Θ = 1e4: another bed than at Θ = {SETTLE_SHIELDS_MAX}");
+}
