@@ -53,6 +53,7 @@ pub fn explain(scene: &Scene) -> Value {
         put("dt_dem_limit", json!(d.dt_limit));
         put("tau_p", json!(d.tau_p));
         put("n_particles", json!(d.n_particles));
+        put("particle_memory_gb", json!(cfg.memory_estimate() / 1e9));
         put("expected_bed_surface", json!(d.expected_bed_surface));
         put("e_n", json!(cfg.e_n));
         put("e_n_in_fluid", json!(d.e_n_in_fluid));

@@ -22,7 +22,7 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
             }
             if let Some(f) = &scene.fluid {
                 let cfg = f.validate()?;
-                fits_in_memory(cfg.memory_estimate())?;
+                fits_in_memory("fluid", cfg.memory_estimate())?;
                 let initial = cfg.params.initial.clone();
                 let mut role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
@@ -48,6 +48,7 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
         }
         Role::Particle => {
             if let Some(cfg) = scene.dem() {
+                fits_in_memory("particles", cfg.memory_estimate())?;
                 let role = ParticleRole::from_config(cfg.clone())
                     .map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
                 return Ok(Box::new(role));
@@ -64,18 +65,23 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
     }
 }
 
-/// Refuses a fluid whose estimated memory exceeds what this machine has available
-/// (`MemAvailable` of /proc/meminfo; no check where it cannot be read), before allocating it.
-fn fits_in_memory(bytes: f64) -> Result<(), ParamError> {
+/// Refuses a solver (`what`: the scene's section) whose estimated memory exceeds what this
+/// machine has available (`MemAvailable` of /proc/meminfo; no check where it cannot be
+/// read), before allocating it.
+fn fits_in_memory(what: &str, bytes: f64) -> Result<(), ParamError> {
     let available = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
         let line = m.lines().find(|l| l.starts_with("MemAvailable:"))?;
         line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb * 1024.0)
     });
     match available {
         Some(a) if bytes > a => Err(ParamError::new(
-            "fluid",
-            format!("a mesh of ≈ {:.1} GB", bytes / 1e9),
-            format!("at most the {:.1} GB this machine has available: fewer elements or a lower order", a / 1e9),
+            what,
+            format!("≈ {:.1} GB of memory", bytes / 1e9),
+            format!(
+                "at most the {:.1} GB this machine has available: {}",
+                a / 1e9,
+                if what == "fluid" { "fewer elements or a lower order" } else { "fewer particles or a smaller box" }
+            ),
         )),
         _ => Ok(()),
     }
@@ -86,10 +92,10 @@ mod tests {
     use super::fits_in_memory;
 
     #[test]
-    fn a_fluid_larger_than_the_machine_is_refused_before_it_is_built() {
-        let e = fits_in_memory(1e18).unwrap_err();
-        assert_eq!(e.key, "fluid");
-        assert!(e.value.contains("1000000000.0 GB") && e.allowed.contains("available"), "{e}");
-        assert!(fits_in_memory(1e6).is_ok());
+    fn a_solver_larger_than_the_machine_is_refused_before_it_is_built() {
+        let e = fits_in_memory("particles", 1e18).unwrap_err();
+        assert_eq!(e.key, "particles");
+        assert!(e.value.contains("1000000000.0 GB") && e.allowed.contains("fewer particles"), "{e}");
+        assert!(fits_in_memory("fluid", 1e6).is_ok());
     }
 }

@@ -403,6 +403,14 @@ pub struct Bounds {
     pub z1: f64,
 }
 
+/// Most neighbour cells a box may hold (20 × the paper's 4π × 4π/3 × 1.31).
+pub const MAX_CELLS: f64 = 5e7;
+
+/// Resident memory of the particle solver per particle (state, contacts, neighbour lists,
+/// the coupling grid's share), measured: 92 MB for the 25 711 particles of
+/// `scenes/scaled/el3-n7.toml` (2 threads, two-way, on its 90 160-node grid).
+pub const BYTES_PER_PARTICLE: f64 = 3.3e3;
+
 /// Validated parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
@@ -564,6 +572,14 @@ impl ParticleParams {
         let re_tau = domain.re_tau;
         let d_p = check::positive("physics.d_p", p.d_p)?;
         let beta = check::positive("physics.beta", p.beta)?;
+        if beta == 1.0 {
+            // eq. 22: Θ = u_τ²/(R g d_p) with R = β − 1 (a neutrally buoyant particle has none)
+            return Err(ParamError::new(
+                "physics.beta",
+                beta,
+                "a positive value other than 1 (the Shields number Θ is defined with R = β − 1, eq. 22)",
+            ));
+        }
         let shields = check::positive("physics.shields", p.shields)?;
         let c = &self.collision;
         let k_c = check::positive("collision.k_c", c.k_c)?;
@@ -640,6 +656,16 @@ impl ParticleParams {
         }
         if lz < 2.0 * d_max {
             return Err(ParamError::new("domain.lz", lz, format!(">= 2 d_max = {}", 2.0 * d_max)));
+        }
+        // the neighbour cells (of about the cut-off) tile the whole box and are swept at every
+        // rebuild: lz = 1e5 made 1.3e8 of them and a set-up that did not end
+        let cells = [lx, ly, lz].iter().map(|l| (l / cutoff).floor().max(1.0)).product::<f64>();
+        if cells > MAX_CELLS {
+            return Err(ParamError::new(
+                "domain",
+                format!("{lx} × {ly} × {lz} ({cells:e} neighbour cells of d_max (1 + skin) = {cutoff})"),
+                format!("at most {MAX_CELLS:e} cells (the paper's box has 2.6e6): a smaller box"),
+            ));
         }
         let n_particles = match b.n_particles {
             Some(n) => n,
@@ -739,6 +765,11 @@ impl Config {
         }
     }
 
+    /// The particle solver's memory in bytes, estimated: [`BYTES_PER_PARTICLE`] per particle.
+    pub fn memory_estimate(&self) -> f64 {
+        BYTES_PER_PARTICLE * self.n_particles as f64
+    }
+
     /// The DEM sub-steps under a coupling step `dt` (`time.substeps`, or as many as the step
     /// limit needs) and their length; `Err` with the allowed range when the length exceeds
     /// the limit (too few explicit sub-steps).
@@ -804,6 +835,16 @@ mod tests {
         let mut p = ParticleParams::default();
         p.collision.mu_c = -0.1;
         assert_eq!(p.validate().unwrap_err().key, "collision.mu_c");
+        // a box of more neighbour cells than the solver sweeps in reasonable time
+        let mut p = ParticleParams::default();
+        p.domain.lz = 1e5;
+        let e = p.validate().unwrap_err();
+        assert!(e.key == "domain" && e.value.contains("neighbour cells"), "{e}");
+        // neutrally buoyant: no Shields number (before: a NaN body force, a bed that never settled)
+        let mut p = ParticleParams::default();
+        p.physics.beta = 1.0;
+        let e = p.validate().unwrap_err();
+        assert!(e.key == "physics.beta" && e.allowed.contains("R = β − 1"), "{e}");
         let mut p = ParticleParams::default();
         p.time.dt = Some(1.0);
         let e = p.validate().unwrap_err();

@@ -4,6 +4,7 @@
 //! names what is wrong, never a panic and never a false success. Bounded (proptest's case
 //! counts below) so that CI runs it with the other tests.
 
+use bedload_tests::scene_mutation::{leaves, parent, value};
 use coupler::explain::explain;
 use coupler::record::{Entry, Recorder, field_bytes, read_all, recover};
 use coupler::scan::scan;
@@ -46,17 +47,6 @@ const VALUES: [&str; 20] = [
     "-0.0",
 ];
 
-/// Every leaf key path of a TOML table (`fluid.initial.kind`, …).
-fn leaves(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
-    for (k, v) in t {
-        let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-        match v {
-            toml::Value::Table(sub) => leaves(sub, &path, out),
-            _ => out.push(path),
-        }
-    }
-}
-
 #[derive(Debug, Clone)]
 enum Mutation {
     /// Set the leaf `key` (index into the scene's leaves) to a value of [`VALUES`].
@@ -75,24 +65,12 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     ]
 }
 
-/// The table holding `path`'s leaf, and the leaf's name.
-fn parent<'a>(t: &'a mut toml::Table, path: &str) -> (&'a mut toml::Table, String) {
-    let mut parts: Vec<&str> = path.split('.').collect();
-    let leaf = parts.pop().expect("a path").to_string();
-    let mut cur = t;
-    for p in parts {
-        cur = cur.get_mut(p).and_then(|v| v.as_table_mut()).expect("a table on the path");
-    }
-    (cur, leaf)
-}
-
 /// Applies the mutations to scene `base`; returns the text and the keys it touched.
 fn mutate(base: usize, ms: &[Mutation]) -> (String, Vec<String>) {
     let mut t: toml::Table = SCENES[base].parse().expect("shipped scenes parse");
     let mut touched = Vec::new();
     for m in ms {
-        let mut keys = Vec::new();
-        leaves(&t, "", &mut keys);
+        let keys = leaves(&t);
         if keys.is_empty() {
             break;
         }
@@ -105,9 +83,7 @@ fn mutate(base: usize, ms: &[Mutation]) -> (String, Vec<String>) {
         let (table, leaf) = parent(&mut t, path);
         match m {
             Mutation::Set(_, v) => {
-                let value: toml::Value =
-                    format!("x = {}", VALUES[*v]).parse::<toml::Table>().expect("a TOML value")["x"].clone();
-                table.insert(leaf, value);
+                table.insert(leaf, value(VALUES[*v]));
             }
             Mutation::Remove(_) => {
                 table.remove(&leaf);
