@@ -51,9 +51,22 @@ fn kills_at_any_time_leave_a_readable_recording() {
         assert!(!t.contains("panicked"), "kill {k} ({target}): {t}");
         let mcap = out.join("run.mcap");
         let read = if *target == "coupler" {
+            // a standard reader, without recovery, reads every step up to the kill (the open
+            // chunk holds at most the last step's messages)
+            let raw: serde_json::Value =
+                serde_json::from_str(&python_mcap(STREAM_STEPS_BY_TOPIC, &[mcap.to_str().unwrap()])).unwrap();
+            let raw_state = raw["steps"]["particle/state"].as_array().map_or(0, |s| s.len());
             let r = run_coupler(&["recover", mcap.to_str().unwrap()]);
             assert!(r.status.success(), "kill {k}: recover: {}", text(&r));
-            out.join("run.recovered.mcap")
+            let kept = out.join("run.recovered.mcap");
+            let fixed: serde_json::Value =
+                serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[kept.to_str().unwrap()])).unwrap();
+            let fixed_state = fixed["steps"]["particle/state"].as_array().unwrap().len();
+            assert!(
+                raw_state + 1 >= fixed_state,
+                "kill {k}: the raw file read {raw_state} steps, recovered {fixed_state}"
+            );
+            kept
         } else {
             assert!(t.contains(&format!("the {target} solver")) && t.contains("SIGKILL"), "kill {k}: {t}");
             mcap

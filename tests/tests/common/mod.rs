@@ -192,6 +192,27 @@ with open(sys.argv[1], "rb") as f:
 print(json.dumps({"steps": steps, "meta": meta}))
 "#;
 
+/// As [`STEPS_BY_TOPIC`], with the Python `mcap` package's stream reader, which reads records
+/// in order and needs no footer: on a file cut while a chunk was open it reads every closed
+/// chunk, then stops at the open one (reported as `"stopped"`).
+pub const STREAM_STEPS_BY_TOPIC: &str = r#"
+import sys, json, struct
+from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message
+steps, topics, stopped = {}, {}, None
+try:
+    for rec in StreamReader(open(sys.argv[1], "rb")).records:
+        if isinstance(rec, Channel):
+            topics[rec.id] = (rec.topic, rec.message_encoding)
+        elif isinstance(rec, Message):
+            topic, enc = topics[rec.channel_id]
+            s = json.loads(rec.data)["step"] if enc == "json" else struct.unpack_from("<Q", rec.data, 0)[0]
+            steps.setdefault(topic, []).append(s)
+except Exception as e:
+    stopped = f"{type(e).__name__}: {e}"
+print(json.dumps({"steps": steps, "stopped": stopped}))
+"#;
+
 /// The child of `parent` serving `role`, found through /proc.
 pub fn solver_pid(parent: u32, role: &str) -> Option<u32> {
     let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).ok()?;
