@@ -33,8 +33,18 @@ pub fn explain(scene: &Scene) -> Value {
         put("element_points", json!(d.element_points));
         put("fluid_memory_gb", json!(cfg.memory_estimate() / 1e9));
         put("min_spacing", json!(d.min_spacing));
-        put("dt_cfl", json!(cfg.dt_limit([U_CFL, 0.0, 0.0])));
+        // an estimate, not a bound: the cross-stream fluctuations at the finest Δz are not in
+        // it, and runs have tripped fluid.cfl_max at 0.51–0.9 × this Δt (issue 16)
+        put("dt_cfl_estimate", json!(cfg.dt_limit([U_CFL, 0.0, 0.0])));
         put("dt_cfl_velocity", json!(U_CFL));
+        put(
+            "dt_cfl_note",
+            json!(
+                "an estimate (a uniform streamwise u = dt_cfl_velocity at the finest spacing), not a \
+                 bound: runs have tripped fluid.cfl_max at 0.51-0.9 x dt_cfl_estimate; the run stops \
+                 at the step it trips, naming the node"
+            ),
+        );
     }
     if let Some(p) = &scene.prescribed_flow {
         re_tau = Some(scene.domain.re_tau);
