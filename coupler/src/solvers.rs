@@ -22,7 +22,7 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
             }
             if let Some(f) = &scene.fluid {
                 let cfg = f.validate()?;
-                fits_in_memory("fluid", cfg.memory_estimate())?;
+                fits_in_memory("fluid", cfg.memory_estimate(), "fewer elements or a lower order")?;
                 let initial = cfg.params.initial.clone();
                 let mut role = FluidRole::new(cfg, scene.fluid_outputs(), scene.two_way())
                     .map_err(|e| ParamError::new("fluid", e, "a valid SEM set-up"))?;
@@ -48,7 +48,7 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
         }
         Role::Particle => {
             if let Some(cfg) = scene.dem() {
-                fits_in_memory("particles", cfg.memory_estimate())?;
+                fits_in_memory("particles", cfg.memory_estimate(), "fewer particles or a smaller box")?;
                 let role = ParticleRole::from_config(cfg.clone())
                     .map_err(|e| ParamError::new("particles", e, "a valid DEM set-up"))?;
                 return Ok(Box::new(role));
@@ -67,8 +67,8 @@ pub fn build(scene: &Scene, role: Role, from_initial: bool) -> Result<Box<dyn Co
 
 /// Refuses a solver (`what`: the scene's section) whose estimated memory exceeds what this
 /// machine has available (`MemAvailable` of /proc/meminfo; no check where it cannot be
-/// read), before allocating it.
-fn fits_in_memory(what: &str, bytes: f64) -> Result<(), ParamError> {
+/// read), before allocating it; `advice` says how to shrink it.
+fn fits_in_memory(what: &str, bytes: f64, advice: &str) -> Result<(), ParamError> {
     let available = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
         let line = m.lines().find(|l| l.starts_with("MemAvailable:"))?;
         line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb * 1024.0)
@@ -77,11 +77,7 @@ fn fits_in_memory(what: &str, bytes: f64) -> Result<(), ParamError> {
         Some(a) if bytes > a => Err(ParamError::new(
             what,
             format!("≈ {:.1} GB of memory", bytes / 1e9),
-            format!(
-                "at most the {:.1} GB this machine has available: {}",
-                a / 1e9,
-                if what == "fluid" { "fewer elements or a lower order" } else { "fewer particles or a smaller box" }
-            ),
+            format!("at most the {:.1} GB this machine has available: {advice}", a / 1e9),
         )),
         _ => Ok(()),
     }
@@ -93,9 +89,9 @@ mod tests {
 
     #[test]
     fn a_solver_larger_than_the_machine_is_refused_before_it_is_built() {
-        let e = fits_in_memory("particles", 1e18).unwrap_err();
+        let e = fits_in_memory("particles", 1e18, "fewer particles").unwrap_err();
         assert_eq!(e.key, "particles");
         assert!(e.value.contains("1000000000.0 GB") && e.allowed.contains("fewer particles"), "{e}");
-        assert!(fits_in_memory("fluid", 1e6).is_ok());
+        assert!(fits_in_memory("fluid", 1e6, "fewer elements").is_ok());
     }
 }

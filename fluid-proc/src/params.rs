@@ -218,6 +218,11 @@ pub const BYTES_PER_NODE: f64 = 1.32e3;
 pub const AXIS_NODES_MAX: usize = 4097;
 
 impl FluidParams {
+    /// Unique GLL nodes along x, y (periodic: E N) and z (E N + 1).
+    pub fn axis_nodes(&self) -> [usize; 3] {
+        [self.ex * self.order, self.ey * self.order, self.ez * self.order + 1]
+    }
+
     /// The one validation pass; errors name the key (`fluid.<key>`), the value and the range.
     pub fn validate(&self) -> Result<FluidConfig, ParamError> {
         self.domain.validate().map_err(|e| e.within("domain"))?;
@@ -296,8 +301,10 @@ impl FluidParams {
             }
         }
         // The fast-diagonalisation solver holds dense bases per axis (fdm.rs): cap each axis.
-        for (k, (e, extra), axis) in [("ex", (self.ex, 0), "x"), ("ey", (self.ey, 0), "y"), ("ez", (self.ez, 1), "z")] {
-            let n = e * self.order + extra;
+        let axis_nodes = self.axis_nodes();
+        for ((k, e, axis), n) in
+            [("ex", self.ex, "x"), ("ey", self.ey, "y"), ("ez", self.ez, "z")].into_iter().zip(axis_nodes)
+        {
             if n > AXIS_NODES_MAX {
                 return Err(ParamError::new(
                     k,
@@ -310,7 +317,7 @@ impl FluidParams {
             }
         }
         // cap the grid well above the paper's 15.7 M unique nodes
-        let nodes = (self.ex * self.order) as f64 * (self.ey * self.order) as f64 * (self.ez * self.order + 1) as f64;
+        let nodes = axis_nodes.iter().map(|&n| n as f64).product::<f64>();
         if nodes > 5e8 {
             let gb = nodes * BYTES_PER_NODE / 1e9;
             return Err(ParamError::new(
@@ -335,7 +342,7 @@ impl FluidConfig {
         let mesh = self.mesh();
         let min_spacing = std::array::from_fn(|d| mesh.axes[d].spacing.iter().copied().fold(f64::INFINITY, f64::min));
         MeshNumbers {
-            grid_points: (p.ex * n) * (p.ey * n) * (p.ez * n + 1),
+            grid_points: p.axis_nodes().iter().product(),
             element_points: p.ex * p.ey * p.ez * (n + 1).pow(3),
             min_spacing,
         }
@@ -345,10 +352,10 @@ impl FluidConfig {
     /// fast-diagonalisation bases (three solvers, S and Sᵀ per axis, and the construction's
     /// four dense matrices of the largest axis).
     pub fn memory_estimate(&self) -> f64 {
-        let p = &self.params;
-        let n = [p.ex * p.order, p.ey * p.order, p.ez * p.order + 1].map(|n| (n * n) as f64);
-        let dense = 3.0 * 2.0 * n.iter().sum::<f64>() + 4.0 * n.iter().copied().fold(0.0, f64::max);
-        BYTES_PER_NODE * self.derived().grid_points as f64 + 8.0 * dense
+        let n = self.params.axis_nodes().map(|n| n as f64);
+        let squares = n.map(|n| n * n);
+        let dense = 3.0 * 2.0 * squares.iter().sum::<f64>() + 4.0 * squares.iter().copied().fold(0.0, f64::max);
+        BYTES_PER_NODE * n.iter().product::<f64>() + 8.0 * dense
     }
 
     /// Largest Δt with CFL ≤ cfl_max for a uniform velocity of magnitude `u` along each

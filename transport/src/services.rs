@@ -14,6 +14,10 @@ pub type ControlService = ps::PortFactory<Svc, Control, ()>;
 pub type StatusService = ps::PortFactory<Svc, Status, ()>;
 pub type EventService = ev::PortFactory<Svc>;
 
+/// Where Linux keeps POSIX shared memory (`shm_open`), iceoryx2's data segments; its other
+/// files are under the root path of its configuration (`Config::global`).
+const SHM_DIR: &str = "/dev/shm";
+
 /// A per-run prefix for iceoryx2's files (`/dev/shm`, `/tmp/iceoryx2`): two runs never meet
 /// (NOTES trap 10).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -60,12 +64,19 @@ impl RunPrefix {
     }
 
     /// Removes what runs killed before they could clean up (a SIGKILL of the coupler) left in
-    /// `/dev/shm` and `/tmp/iceoryx2`: the files of every prefix of [`Self::unique`]'s form
+    /// [`SHM_DIR`] and iceoryx2's root, node and service directories: the files of every prefix of [`Self::unique`]'s form
     /// whose coupler (the pid in the prefix) is gone and that has no live node left (an
     /// orphaned solver still running keeps its run's files). Returns the prefixes removed.
     pub fn clean_stale() -> Vec<String> {
+        let global = Config::default().global;
+        let dirs = [
+            SHM_DIR.to_string(),
+            global.root_path().to_string(),
+            global.node_dir().to_string(),
+            global.service_dir().to_string(),
+        ];
         let mut prefixes = std::collections::BTreeSet::new();
-        for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        for dir in dirs {
             let Ok(entries) = std::fs::read_dir(dir) else { continue };
             prefixes.extend(entries.filter_map(|e| Self::of_dead_coupler(&e.ok()?.file_name().to_string_lossy())));
         }
