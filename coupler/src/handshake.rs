@@ -5,8 +5,9 @@
 use crate::plane::{CleanUp, Plane, RunError, bit, control_json, serve_args, status_json};
 use crate::record::{Entry, RecordStats, Recorder, field_bytes};
 use crate::scene::{CouplingScheme, Scene};
+use schemas::diagnostics::Described;
 use schemas::solver::Role;
-use schemas::wire::{Command, Control, PUBLISH_BED, PUBLISH_STATE, Status, StatusKind};
+use schemas::wire::{Command, Control, PUBLISH_BED, PUBLISH_STATE, Status, StatusKind, untext};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -72,8 +73,8 @@ pub struct Summary {
     /// What the recorder wrote (once the recording is closed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub record: Option<RecordStats>,
-    /// Diagnostics of each solver's last completed step.
-    pub last_status: BTreeMap<String, Vec<f64>>,
+    /// Diagnostics of each solver's last completed step, by name (as in `status/<role>`).
+    pub last_status: BTreeMap<String, serde_json::Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
 }
@@ -128,7 +129,9 @@ struct Driver<'a> {
     streams: Vec<FieldSubscriber>,
     recorder: Recorder,
     timing: Timing,
-    last_status: BTreeMap<String, Vec<f64>>,
+    last_status: BTreeMap<String, serde_json::Value>,
+    /// The diagnostic slots each solver described in its `Ready` status.
+    slots: BTreeMap<Role, Vec<Described>>,
     progress: bool,
     steps_done: u64,
     /// First step (0, or the checkpoint's step on restart).
@@ -213,6 +216,7 @@ pub fn run(scene: &Scene, out: &Path, launch: &Launch, progress: bool) -> Result
         recorder,
         timing: Timing::default(),
         last_status: BTreeMap::new(),
+        slots: BTreeMap::new(),
         progress,
         steps_done: start,
         start,
@@ -321,9 +325,12 @@ impl Driver<'_> {
 
     fn record_status(&mut self, got: &[(Role, Status)]) -> Result<(), RunError> {
         for (role, s) in got {
-            let data = status_json(*role, s).to_string().into_bytes();
+            if s.kind == StatusKind::Ready as u32 {
+                self.describe(*role, s)?;
+            }
+            let slots = self.slots.get(role).map_or(&[][..], Vec::as_slice);
+            let json = status_json(*role, s, slots);
             let sim_time = s.step as f64 * self.scene.run.dt;
-            self.recorder.record(Entry { topic: status_topic(*role), sim_time, data })?;
             if s.kind == StatusKind::Done as u32 {
                 match role {
                     Role::Fluid => self.timing.fluid += s.solve_seconds,
@@ -331,10 +338,25 @@ impl Driver<'_> {
                 }
                 // the diagnostics of an advance (init and checkpoint statuses carry none)
                 if s.diagnostics.iter().any(|d| *d != 0.0) {
-                    self.last_status.insert(role.name().to_string(), s.diagnostics.to_vec());
+                    self.last_status.insert(role.name().to_string(), json["diagnostics"].clone());
                 }
             }
+            let data = json.to_string().into_bytes();
+            self.recorder.record(Entry { topic: status_topic(*role), sim_time, data })?;
         }
+        Ok(())
+    }
+
+    /// Takes the diagnostic slots a solver describes in its `Ready` status, and gives its
+    /// status channel their schema.
+    fn describe(&mut self, role: Role, s: &Status) -> Result<(), RunError> {
+        let slots = schemas::diagnostics::decode(&untext(&s.message)).map_err(|e| RunError::Transport {
+            step: None,
+            cause: transport::TransportError::Protocol { what: format!("the {role} solver's Ready status: {e}") },
+        })?;
+        let schema = crate::json_schema::status(role, &slots).to_string().into_bytes();
+        self.recorder.describe(status_topic(role), crate::json_schema::status_name(role), schema)?;
+        self.slots.insert(role, slots);
         Ok(())
     }
 

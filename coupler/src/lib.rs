@@ -5,6 +5,7 @@ pub mod cli;
 pub mod explain;
 pub mod handshake;
 pub mod initial_field;
+pub mod json_schema;
 pub mod migrate;
 pub mod plane;
 pub mod post;

@@ -4,6 +4,7 @@
 
 use crate::scene::RoleSpec;
 use crate::supervise::{SuperviseError, Supervisor};
+use schemas::diagnostics::Described;
 use schemas::solver::Role;
 use schemas::wire::{Command, Control, Status, StatusKind, untext};
 use std::path::{Path, PathBuf};
@@ -136,12 +137,14 @@ pub fn control_from_json(v: &serde_json::Value) -> Option<Control> {
     })
 }
 
-/// The status message as recorded.
-pub fn status_json(role: Role, s: &Status) -> serde_json::Value {
+/// The status message as recorded: the diagnostics by the names the solver gave in its
+/// `Ready` status (`slots`; a value in a slot it did not describe, if not 0, as `slot<i>`).
+/// Its schema is [`crate::json_schema::status`].
+pub fn status_json(role: Role, s: &Status, slots: &[Described]) -> serde_json::Value {
     let kind = StatusKind::from_u32(s.kind).map(|k| format!("{k:?}").to_lowercase()).unwrap_or_default();
     let mut json = serde_json::json!({
         "kind": kind, "role": role.name(), "step": s.step, "solve_seconds": s.solve_seconds,
-        "diagnostics": s.diagnostics.to_vec(),
+        "diagnostics": named_diagnostics(&s.diagnostics, slots),
     });
     if s.kind == StatusKind::Error as u32 {
         json["error"] = serde_json::json!({
@@ -150,6 +153,23 @@ pub fn status_json(role: Role, s: &Status) -> serde_json::Value {
         });
     }
     json
+}
+
+/// The diagnostic values as a JSON object keyed by the solver's names.
+pub fn named_diagnostics(values: &[f64], slots: &[Described]) -> serde_json::Value {
+    let mut map = serde_json::Map::new();
+    for (i, v) in values.iter().enumerate() {
+        match slots.get(i) {
+            Some(d) => {
+                map.insert(d.name.clone(), (*v).into());
+            }
+            None if *v != 0.0 => {
+                map.insert(format!("slot{i}"), (*v).into());
+            }
+            None => {}
+        }
+    }
+    map.into()
 }
 
 /// The statuses received during a wait, in arrival order.

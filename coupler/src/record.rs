@@ -21,7 +21,9 @@ pub const FIELDS_LAYOUT: &str = "FieldHeader {step: u64, time: f64, schema_versi
      (32 bytes, little-endian) followed by f64 little-endian values: the fields of field_mask in bit order, \
      each component a contiguous array of n_nodes values, node (i,j,k) at i + nx (j + ny k)";
 
-/// Topics with JSON messages.
+/// Topics with JSON messages. `control` has its schema from the start; a status channel is
+/// opened when its solver has described its diagnostics ([`Recorder::describe`]), or with a
+/// plain object schema at its first message if it has not.
 pub const JSON_TOPICS: [&str; 3] = ["control", "status/fluid", "status/particle"];
 
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +45,18 @@ pub struct Entry {
     pub topic: &'static str,
     pub sim_time: f64,
     pub data: Vec<u8>,
+}
+
+/// What the writer thread is asked to do.
+#[derive(Debug)]
+enum Job {
+    Message(Entry),
+    /// Open `topic`'s JSON channel with this JSON Schema.
+    Describe {
+        topic: &'static str,
+        schema_name: String,
+        schema: Vec<u8>,
+    },
 }
 
 /// The bytes of a field sample as recorded.
@@ -105,7 +119,7 @@ pub struct RecordStats {
 /// Handle on the writer thread.
 #[derive(Debug)]
 pub struct Recorder {
-    tx: Option<SyncSender<Entry>>,
+    tx: Option<SyncSender<Job>>,
     handle: Option<JoinHandle<Result<RecordStats, RecordError>>>,
     path: PathBuf,
 }
@@ -132,12 +146,15 @@ impl Recorder {
         let file = File::create(path).map_err(|e| werr(&e))?;
         let mut writer = write_options().create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
         writer.write_metadata(&mcap::records::Metadata { name: "bedload".into(), metadata }).map_err(|e| werr(&e))?;
-        let json_schema =
-            writer.add_schema("bedload.Message", "jsonschema", br#"{"type":"object"}"#).map_err(|e| werr(&e))?;
+        let control = crate::json_schema::control().to_string().into_bytes();
+        let control_schema =
+            writer.add_schema(crate::json_schema::CONTROL, "jsonschema", &control).map_err(|e| werr(&e))?;
         let mut channels = BTreeMap::new();
         for &t in topics {
-            let id = if JSON_TOPICS.contains(&t) {
-                writer.add_channel(json_schema, t, "json", &BTreeMap::new())
+            let id = if t == "control" {
+                writer.add_channel(control_schema, t, "json", &BTreeMap::new())
+            } else if JSON_TOPICS.contains(&t) {
+                continue; // opened by `describe`, or at its first message
             } else {
                 let meta = BTreeMap::from([("layout".to_string(), FIELDS_LAYOUT.to_string())]);
                 writer.add_channel(0, t, FIELDS_ENCODING, &meta)
@@ -145,7 +162,7 @@ impl Recorder {
             .map_err(|e| werr(&e))?;
             channels.insert(t, id);
         }
-        let (tx, rx) = sync_channel::<Entry>(QUEUE);
+        let (tx, rx) = sync_channel::<Job>(QUEUE);
         let p = path.display().to_string();
         let handle = std::thread::Builder::new()
             .name("mcap-writer".into())
@@ -160,7 +177,17 @@ impl Recorder {
 
     /// Queues a message (blocks while the queue is full).
     pub fn record(&self, entry: Entry) -> Result<(), RecordError> {
-        self.tx.as_ref().ok_or(RecordError::Gone)?.send(entry).map_err(|_| RecordError::Gone)
+        self.send(Job::Message(entry))
+    }
+
+    /// Opens the JSON channel `topic` (one of [`JSON_TOPICS`] but `control`) with the JSON
+    /// Schema `schema`, before its first message.
+    pub fn describe(&self, topic: &'static str, schema_name: String, schema: Vec<u8>) -> Result<(), RecordError> {
+        self.send(Job::Describe { topic, schema_name, schema })
+    }
+
+    fn send(&self, job: Job) -> Result<(), RecordError> {
+        self.tx.as_ref().ok_or(RecordError::Gone)?.send(job).map_err(|_| RecordError::Gone)
     }
 
     /// Drains the queue, writes the summary, closes the file.
@@ -189,16 +216,27 @@ impl Drop for Recorder {
 /// The writer thread: messages from the queue into the file, one chunk per step.
 fn write_loop(
     mut writer: mcap::Writer<BufWriter<File>>,
-    channels: BTreeMap<&'static str, u16>,
-    rx: Receiver<Entry>,
+    mut channels: BTreeMap<&'static str, u16>,
+    rx: Receiver<Job>,
     path: String,
 ) -> Result<RecordStats, RecordError> {
     let werr = |e: mcap::McapError| RecordError::Write { path: path.clone(), detail: e.to_string() };
     let mut stats = RecordStats::default();
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
     let mut open = false;
-    for entry in rx {
+    for job in rx {
         let t0 = Instant::now();
+        let entry = match job {
+            Job::Describe { topic, schema_name, schema } => {
+                if channels.contains_key(topic) {
+                    return Err(RecordError::Write { path, detail: format!("{topic} described after it opened") });
+                }
+                let id = writer.add_schema(&schema_name, "jsonschema", &schema).map_err(werr)?;
+                channels.insert(topic, writer.add_channel(id, topic, "json", &BTreeMap::new()).map_err(werr)?);
+                continue;
+            }
+            Job::Message(entry) => entry,
+        };
         // Every step boundary (a `control` message) closes the open chunk and hands it to the
         // OS: a coupler killed with SIGKILL leaves a file whose closed chunks hold every step
         // but the last, which `scan` reads and `coupler recover` turns into a valid file.
@@ -207,8 +245,15 @@ fn write_loop(
             stats.chunks_closed += 1;
         }
         open = true;
-        let Some(&channel_id) = channels.get(entry.topic) else {
-            return Err(RecordError::Write { path, detail: format!("unknown topic {}", entry.topic) });
+        let channel_id = match channels.get(entry.topic) {
+            Some(&id) => id,
+            None if JSON_TOPICS.contains(&entry.topic) => {
+                let id = writer.add_schema("bedload.Message", "jsonschema", br#"{"type":"object"}"#).map_err(werr)?;
+                let id = writer.add_channel(id, entry.topic, "json", &BTreeMap::new()).map_err(werr)?;
+                channels.insert(entry.topic, id);
+                id
+            }
+            None => return Err(RecordError::Write { path, detail: format!("unknown topic {}", entry.topic) }),
         };
         let seq = sequence.entry(channel_id).or_insert(0);
         *seq = seq.wrapping_add(1);

@@ -253,7 +253,11 @@ fn drive(
                     stream.name()
                 ))
             })?;
-            let (h, p) = parse_field_bytes(data).ok_or_else(|| RunError::Io("bad sample".into()))?;
+            let (mut h, p) = parse_field_bytes(data).ok_or_else(|| RunError::Io("bad sample".into()))?;
+            // an older recording's samples are laid out as today's (`schemas::FIELDS_SINCE`)
+            if (schemas::FIELDS_SINCE..=schemas::SCHEMA_VERSION).contains(&h.schema_version) {
+                h.schema_version = schemas::SCHEMA_VERSION;
+            }
             publisher
                 .send_with(h, |out| {
                     out.copy_from_slice(&p);

@@ -6,6 +6,7 @@
 //! `u = (U(z), 0, 0)` above the virtual wall `z_wall`, zero below. Dimensionless as
 //! docs/physics.md: viscosity 1/Re_τ, wall shear stress τ_w = G·h with h = z_top − z_wall.
 
+use schemas::diagnostics::Diagnostic;
 use schemas::error::check;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Domain, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
@@ -127,8 +128,8 @@ impl CoupledSolver for PrescribedFlow {
     fn outputs(&self) -> FieldMask {
         self.outputs
     }
-    fn diagnostic_names(&self) -> &'static [&'static str] {
-        &["u_max"]
+    fn diagnostics(&self) -> &'static [Diagnostic] {
+        &[Diagnostic { name: "u_max", unit: "U_tau", description: "largest u_x of the prescribed profile" }]
     }
     fn grid(&self) -> Option<&CouplingGrid> {
         Some(&self.grid)

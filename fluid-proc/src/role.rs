@@ -9,12 +9,30 @@
 use crate::error::FluidError;
 use crate::params::FluidConfig;
 use crate::solver::{FeedbackInput, FluidSolver};
+use schemas::diagnostics::Diagnostic;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
 
-/// Names of the diagnostic slots.
-pub const DIAGNOSTIC_NAMES: [&str; 8] =
-    ["cfl", "div_residual", "kinetic_energy", "bulk_velocity", "wall_shear", "p_residual", "p_iterations", "g_x"];
+/// The diagnostic slots, in the order of [`FluidRole::diagnostics`]'s values (docs/design.md,
+/// "Diagnostics").
+pub const DIAGNOSTICS: [Diagnostic; 8] = [
+    Diagnostic { name: "cfl", unit: "1", description: "largest Courant number of the step (of u^n)" },
+    Diagnostic { name: "div_residual", unit: "U_tau/H", description: "largest residual of eq. 42 (div u - Q)" },
+    Diagnostic {
+        name: "kinetic_energy",
+        unit: "U_tau^2 H^3",
+        description: "fluid kinetic energy, 1/2 of the integral of |u|^2",
+    },
+    Diagnostic { name: "bulk_velocity", unit: "U_tau", description: "volume mean of u_x" },
+    Diagnostic {
+        name: "wall_shear",
+        unit: "U_tau^2",
+        description: "mean viscous shear stress nu du/dz at the bottom wall",
+    },
+    Diagnostic { name: "p_residual", unit: "1", description: "relative residual of the pressure solve" },
+    Diagnostic { name: "p_iterations", unit: "count", description: "pressure-solve iterations (0: direct)" },
+    Diagnostic { name: "g_x", unit: "U_tau^2/H", description: "driving pressure gradient along x" },
+];
 
 /// Fields the fluid can publish.
 pub const PUBLISHABLE: [Field; 4] =
@@ -124,8 +142,8 @@ impl CoupledSolver for FluidRole {
         self.outputs
     }
 
-    fn diagnostic_names(&self) -> &'static [&'static str] {
-        &DIAGNOSTIC_NAMES
+    fn diagnostics(&self) -> &'static [Diagnostic] {
+        &DIAGNOSTICS
     }
 
     fn grid(&self) -> Option<&CouplingGrid> {
@@ -246,5 +264,16 @@ impl CoupledSolver for FluidRole {
             // sample says so rather than carrying stale numbers.
             Err(_) => out[m..].fill(f64::NAN),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagnostics_fit_the_ready_status() {
+        let text = schemas::diagnostics::encode(&DIAGNOSTICS).unwrap();
+        assert_eq!(schemas::diagnostics::decode(&text).unwrap().len(), DIAGNOSTICS.len());
     }
 }

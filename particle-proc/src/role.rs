@@ -13,6 +13,7 @@ use crate::particles::Particles;
 use crate::solver::{Dem, FluidSource, GridFluid};
 use crate::vec3::V3;
 use rayon::prelude::*;
+use schemas::diagnostics::Diagnostic;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef};
 
@@ -44,8 +45,26 @@ impl std::fmt::Debug for ParticleRole {
     }
 }
 
-const DIAGNOSTICS: [&str; 8] =
-    ["contacts", "max_overlap", "kinetic_energy", "torque_held", "neighbor_builds", "substeps", "mobile", "time"];
+/// The diagnostic slots, in the order of [`ParticleRole::advance`]'s values (docs/design.md,
+/// "Diagnostics"). Before the release only `time` is set.
+pub const DIAGNOSTICS: [Diagnostic; 8] = [
+    Diagnostic { name: "contacts", unit: "count", description: "most contacts in one DEM sub-step of the step" },
+    Diagnostic { name: "max_overlap", unit: "1", description: "largest overlap over the smaller diameter of the pair" },
+    Diagnostic {
+        name: "kinetic_energy",
+        unit: "U_tau^2 H^3",
+        description: "translational and rotational energy of the mobile particles",
+    },
+    Diagnostic {
+        name: "torque_held",
+        unit: "count",
+        description: "particle sub-steps at Re_r >= 100 (Table 1's last row held)",
+    },
+    Diagnostic { name: "neighbor_builds", unit: "count", description: "neighbour-list builds since the start" },
+    Diagnostic { name: "substeps", unit: "count", description: "DEM sub-steps in this coupling step" },
+    Diagnostic { name: "mobile", unit: "count", description: "particles free to move (not in the fixed layer)" },
+    Diagnostic { name: "time", unit: "H/U_tau", description: "the DEM clock at the end of the step" },
+];
 
 fn serr(quantity: &str, value: f64, message: impl Into<String>) -> SolverError {
     SolverError::new(0, quantity, u64::MAX, value, message)
@@ -175,7 +194,7 @@ impl CoupledSolver for ParticleRole {
         }
     }
 
-    fn diagnostic_names(&self) -> &'static [&'static str] {
+    fn diagnostics(&self) -> &'static [Diagnostic] {
         &DIAGNOSTICS
     }
 
@@ -376,5 +395,16 @@ impl CoupledSolver for ParticleRole {
                 out[(1 + c) * m..(2 + c) * m].copy_from_slice(q);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagnostics_fit_the_ready_status() {
+        let text = schemas::diagnostics::encode(&DIAGNOSTICS).unwrap();
+        assert_eq!(schemas::diagnostics::decode(&text).unwrap().len(), DIAGNOSTICS.len());
     }
 }

@@ -4,6 +4,7 @@
 //!
 //! No physics and no I/O live here (docs/design.md, "Layout").
 
+pub mod diagnostics;
 pub mod domain;
 pub mod error;
 pub mod fields;
@@ -24,4 +25,10 @@ pub fn scene_hash(text: &str) -> u64 {
 }
 
 /// Version of the wire format; bumped on any change of a `#[repr(C)]` type or a field order.
-pub const SCHEMA_VERSION: u32 = 1;
+/// 2: the status message grew to 1 024 bytes of text (the `Ready` status describes the
+/// diagnostics); the field samples are laid out as in version 1.
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The oldest version whose field samples (`FieldHeader` and payload) read as this one's: a
+/// recording of it replays (`coupler replay` re-sends its samples under [`SCHEMA_VERSION`]).
+pub const FIELDS_SINCE: u32 = 1;

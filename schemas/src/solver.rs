@@ -10,7 +10,7 @@ use crate::{CouplingGrid, FieldMask, FieldsMut, FieldsRef};
 use std::fmt;
 
 /// Which side of the coupling a process plays.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 #[repr(u32)]
 pub enum Role {
     Fluid = 0,
@@ -43,7 +43,7 @@ impl fmt::Display for Role {
 pub const N_DIAGNOSTICS: usize = 8;
 
 /// Per-step diagnostics: named values, at most [`N_DIAGNOSTICS`]. Names are fixed per solver
-/// (see [`CoupledSolver::diagnostic_names`]), so only the values travel.
+/// (see [`CoupledSolver::diagnostics`]), so only the values travel.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Diagnostics(pub [f64; N_DIAGNOSTICS]);
 
@@ -91,8 +91,9 @@ pub trait CoupledSolver {
     /// Fields published every step (only what the peer's models need).
     fn outputs(&self) -> FieldMask;
 
-    /// Names of the diagnostic slots, in order.
-    fn diagnostic_names(&self) -> &'static [&'static str];
+    /// The diagnostic slots, in order: names, units and meanings (sent once, in the `Ready`
+    /// status).
+    fn diagnostics(&self) -> &'static [crate::diagnostics::Diagnostic];
 
     /// The coupling grid. The fluid side owns it; the particle side receives it through
     /// [`set_grid`](Self::set_grid) before step 0.

@@ -78,6 +78,10 @@ impl StatusKind {
     }
 }
 
+/// Bytes of a status message's text: an error's message, or the `Ready` status's description
+/// of the diagnostics ([`crate::diagnostics`]).
+pub const MESSAGE_LEN: usize = 1024;
+
 /// Fixed-capacity UTF-8 text, NUL padded.
 pub type Text<const N: usize> = [u8; N];
 
@@ -112,7 +116,9 @@ pub struct Status {
     pub error_quantity: Text<32>,
     pub error_index: u64,
     pub error_value: f64,
-    pub message: Text<256>,
+    /// An error's message; in the `Ready` status, the description of the diagnostic slots
+    /// ([`crate::diagnostics::encode`]).
+    pub message: Text<MESSAGE_LEN>,
 }
 
 impl Default for Status {
@@ -126,7 +132,7 @@ impl Default for Status {
             error_quantity: [0; 32],
             error_index: u64::MAX,
             error_value: 0.0,
-            message: [0; 256],
+            message: [0; MESSAGE_LEN],
         }
     }
 }

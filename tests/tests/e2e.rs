@@ -565,3 +565,57 @@ fn a_killed_coupler_leaves_a_recording_that_recover_makes_whole() {
     let stale = shm_files_of(child_pid);
     assert!(stale.is_empty(), "stale shared memory of the killed run left: {stale:?}");
 }
+
+/// Every JSON message of a recording checked against its channel's JSON Schema with the
+/// Python `jsonschema` package; per topic, the diagnostics the schema names (with their
+/// descriptions) and the last advance's values.
+const JSON_SCHEMAS: &str = r#"
+import sys, json
+from mcap.reader import make_reader
+from jsonschema import Draft202012Validator
+out = {"checked": 0, "invalid": [], "schemas": {}, "last": {}}
+with open(sys.argv[1], "rb") as f:
+    for schema, channel, message in make_reader(f).iter_messages():
+        if channel.message_encoding != "json":
+            continue
+        s = json.loads(schema.data)
+        m = json.loads(message.data)
+        errors = [e.message for e in Draft202012Validator(s).iter_errors(m)]
+        if errors:
+            out["invalid"].append([channel.topic, errors[0]])
+        out["checked"] += 1
+        props = s["properties"].get("diagnostics", {}).get("properties", {})
+        out["schemas"][channel.topic] = {"title": s["title"], "diagnostics": {k: v["description"] for k, v in props.items()}}
+        if m.get("kind") == "done" and any(v != 0 for v in m.get("diagnostics", {}).values()):
+            out["last"][channel.topic] = m["diagnostics"]
+print(json.dumps(out))
+"#;
+
+#[test]
+fn json_channels_carry_named_diagnostics_and_their_schemas() {
+    let dir = scratch("diagnostics");
+    let out = run_ok(&dir, "out", &sem_tracer_scene(6));
+    let mcap = out.join("run.mcap");
+    let json: serde_json::Value =
+        serde_json::from_str(&python_with("jsonschema", JSON_SCHEMAS, &[mcap.to_str().unwrap()])).unwrap();
+    // ready, init, 6 advances, stopped per role; control: init, 12 advances, stop
+    assert_eq!(json["checked"], 2 * 9 + 14, "{json}");
+    assert_eq!(json["invalid"], serde_json::json!([]), "messages outside their schema");
+    assert_eq!(json["schemas"]["control"]["title"], "bedload.Control");
+    let fluid = &json["schemas"]["status/fluid"];
+    assert_eq!(fluid["title"], "bedload.Status.fluid");
+    let names: Vec<&str> = fluid["diagnostics"].as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    for name in ["cfl", "div_residual", "kinetic_energy", "bulk_velocity", "wall_shear", "g_x"] {
+        assert!(names.contains(&name), "status/fluid's schema lacks {name}: {names:?}");
+    }
+    assert_eq!(fluid["diagnostics"]["bulk_velocity"], "volume mean of u_x [U_tau]");
+    // the external tracer solver described its own two slots over the wire
+    let tracers = json["schemas"]["status/particle"]["diagnostics"].as_object().unwrap();
+    assert_eq!(tracers.keys().collect::<Vec<_>>(), ["mean_u", "mean_z"]);
+    // the values by name: a channel at Re_tau = 180 has a bulk velocity near 15.7 U_tau
+    let u = json["last"]["status/fluid"]["bulk_velocity"].as_f64().unwrap();
+    assert!((10.0..20.0).contains(&u), "bulk velocity {u}");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["last_status"]["fluid"], json["last"]["status/fluid"]);
+    assert!(summary["last_status"]["particle"]["mean_z"].as_f64().is_some(), "{summary}");
+}

@@ -114,7 +114,7 @@ pub fn serve(
         state: None,
         bed: None,
     };
-    session.report(StatusKind::Ready, 0, 0.0, Diagnostics::default())?;
+    session.report_ready()?;
     session.run(on_checkpoint)
 }
 
@@ -136,6 +136,21 @@ impl Session<'_> {
             step,
             solve_seconds: seconds,
             diagnostics: d.0,
+            ..Status::default()
+        };
+        self.status.send(status)?;
+        self.wake_coupler.wake()
+    }
+
+    /// The `Ready` status: its message describes the diagnostic slots (docs/design.md,
+    /// "Diagnostics").
+    fn report_ready(&self) -> Result<(), TransportError> {
+        let description = schemas::diagnostics::encode(self.solver.diagnostics())
+            .map_err(|e| TransportError::protocol(format!("{} solver: its diagnostics: {e}", self.role)))?;
+        let status = Status {
+            kind: StatusKind::Ready as u32,
+            role: self.role as u32,
+            message: text(&description),
             ..Status::default()
         };
         self.status.send(status)?;

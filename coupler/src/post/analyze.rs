@@ -36,6 +36,23 @@ fn fail(path: &Path, what: impl Into<String>) -> AnalyzeError {
     AnalyzeError { path: path.display().to_string(), what: what.into() }
 }
 
+/// The step and bulk velocity of a fluid advance's status: by name (`status/fluid` since the
+/// diagnostics were named) or as slot 3 of the array older recordings hold. `None` for
+/// other statuses (init and checkpoint statuses carry no diagnostics).
+fn bulk_velocity(s: &serde_json::Value) -> Option<(u64, f64)> {
+    let d = &s["diagnostics"];
+    let values: Vec<f64> = match (d.as_object(), d.as_array()) {
+        (Some(o), _) => o.values().filter_map(|v| v.as_f64()).collect(),
+        (None, Some(a)) => a.iter().filter_map(|v| v.as_f64()).collect(),
+        (None, None) => return None,
+    };
+    if s["kind"] != "done" || values.iter().all(|v| *v == 0.0) {
+        return None;
+    }
+    let u = d.get("bulk_velocity").or_else(|| d.get(3)).and_then(|v| v.as_f64())?;
+    Some((s["step"].as_u64()?, u))
+}
+
 /// The statistics window in time after release; `None` ends take the defaults.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Window {
@@ -99,13 +116,8 @@ pub fn load_cases(paths: &[PathBuf]) -> Result<Vec<Case>, AnalyzeError> {
         for (topic, _, data) in &messages {
             if topic == "status/fluid" {
                 let Ok(s) = serde_json::from_slice::<serde_json::Value>(data) else { continue };
-                // an advance's status (init and checkpoint statuses carry no diagnostics)
-                let advance = s["diagnostics"].as_array().is_some_and(|d| d.iter().any(|v| v.as_f64() != Some(0.0)));
-                if s["kind"] == "done" && advance {
-                    let (step, u) = (s["step"].as_u64().unwrap(), s["diagnostics"][3].as_f64());
-                    if let Some(u) = u {
-                        bulk.push((step as f64 * scene.run.dt, u));
-                    }
+                if let Some((step, u)) = bulk_velocity(&s) {
+                    bulk.push((step as f64 * scene.run.dt, u));
                 }
                 continue;
             }
@@ -668,7 +680,12 @@ mod tests {
             let t = step as f64 * 0.01;
             rec.record(Entry { topic: "bed/stats", sim_time: t, data: field_bytes(&h(step), &bed) }).unwrap();
             rec.record(Entry { topic: "bed/fluid", sim_time: t, data: field_bytes(&h(step), &fluid) }).unwrap();
-            let status = serde_json::json!({"kind": "done", "step": step, "diagnostics": [0.1, 0.0, 1.0, 15.0, 1.0, 0.0, 0.0, 1.0]});
+            // the older recordings' form (an array) and today's (named) read alike
+            let status = if step % 2 == 0 {
+                serde_json::json!({"kind": "done", "step": step, "diagnostics": [0.1, 0.0, 1.0, 15.0, 1.0, 0.0, 0.0, 1.0]})
+            } else {
+                serde_json::json!({"kind": "done", "step": step, "diagnostics": {"cfl": 0.1, "bulk_velocity": 15.0}})
+            };
             rec.record(Entry { topic: "status/fluid", sim_time: t, data: status.to_string().into_bytes() }).unwrap();
         }
         rec.finish().unwrap();

@@ -12,6 +12,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
+use schemas::diagnostics::Diagnostic;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef};
 use serde::Deserialize;
@@ -104,8 +105,11 @@ impl CoupledSolver for Tracers {
     fn outputs(&self) -> FieldMask {
         if self.two_way { FieldMask::of(&[Field::VolumeFraction, Field::FeedbackForce]) } else { FieldMask::EMPTY }
     }
-    fn diagnostic_names(&self) -> &'static [&'static str] {
-        &["mean_z", "mean_u"]
+    fn diagnostics(&self) -> &'static [Diagnostic] {
+        &[
+            Diagnostic { name: "mean_z", unit: "H", description: "mean tracer height" },
+            Diagnostic { name: "mean_u", unit: "U_tau", description: "mean tracer u_x" },
+        ]
     }
     fn grid(&self) -> Option<&CouplingGrid> {
         self.grid.as_ref()
