@@ -619,3 +619,75 @@ fn json_channels_carry_named_diagnostics_and_their_schemas() {
     assert_eq!(summary["last_status"]["fluid"], json["last"]["status/fluid"]);
     assert!(summary["last_status"]["particle"]["mean_z"].as_f64().is_some(), "{summary}");
 }
+
+/// The repository's Python reader (`python/bedload`) on a DEM run: numpy arrays per stream
+/// and step, checked against the scene, the grid and `analyze`; its example script draws the
+/// q* history.
+#[test]
+fn python_reader_returns_each_stream_as_numpy_arrays() {
+    let dir = scratch("python-reader");
+    let out = run_ok(&dir, "out", &dem_scene(12, "EL3"));
+    let an = dir.join("analysis");
+    let o =
+        run_coupler(&["analyze", out.join("run.mcap").to_str().unwrap(), "--out", an.to_str().unwrap(), "--from", "0"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let analysis: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(an.join("analysis.json")).unwrap()).unwrap();
+    let python = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../python");
+    let script = r#"
+import sys, json
+sys.path.insert(0, sys.argv[2])
+import numpy as np, bedload
+r = bedload.Run(sys.argv[1])
+g = r.grid()
+nz, ny, nx = g["shape"]
+f = r.fields()
+p = r.particles()
+b = r.bed()
+series = r.bed_series()
+d = r.diagnostics("particle")
+print(json.dumps({
+    "shape": [nz, ny, nx], "grid_len": [len(g["x"]), len(g["y"]), len(g["z"])],
+    "weights": [float(g["wx"].sum()), float(g["wy"].sum()), float(g["lx"]), float(g["ly"])],
+    "fields": {k: list(v.shape) for k, v in f.items() if hasattr(v, "shape")}, "fields_step": f["step"],
+    "particles": len(p["x"]), "z_in_box": bool(((p["z"] > 0) & (p["z"] < g["z"][-1])).all()),
+    "bed_shape": list(b["z_b"].shape), "bed_samples": len(series["step"]),
+    "mean_q_x": float(series["q_x"].mean()),
+    "diagnostics": sorted(k for k in d if k != "step"), "advances": len(d["step"]),
+    "last": {k: float(v[-1]) for k, v in d.items() if k != "step"},
+    "units": r.units("particle"), "scene_shields": r.scene["particles"]["physics"]["shields"],
+}))
+"#;
+    let json: serde_json::Value =
+        serde_json::from_str(&python_mcap(script, &[out.to_str().unwrap(), python.to_str().unwrap()])).unwrap();
+    let shape: Vec<u64> = json["shape"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(json["grid_len"], serde_json::json!([shape[2], shape[1], shape[0]]));
+    // periodic x-y weights integrate to the box
+    let w = |i: usize| json["weights"][i].as_f64().unwrap();
+    assert!((w(0) - w(2)).abs() < 1e-12 && (w(1) - w(3)).abs() < 1e-12, "{}", json["weights"]);
+    // the fields the EL3 models need, one (nz, ny, nx) array per component, at the last step
+    for name in ["u", "grad_p", "omega", "du_dt"] {
+        assert_eq!(json["fields"][name], serde_json::json!([3, shape[0], shape[1], shape[2]]), "{name}");
+    }
+    assert_eq!(json["fields_step"], 12);
+    assert!(json["particles"].as_u64().unwrap() > 100 && json["z_in_box"] == true, "{json}");
+    assert_eq!(json["bed_shape"], serde_json::json!([shape[1], shape[2]]));
+    // the reader's plane-mean flux gives analyze's q* (same samples, same weights)
+    let q_star = json["mean_q_x"].as_f64().unwrap() * json["scene_shields"].as_f64().unwrap().sqrt() / 0.025;
+    let want = analysis["q_star"].as_f64().unwrap();
+    assert!((q_star - want).abs() <= 1e-12 * want.abs().max(1e-300), "q* {q_star} vs analyze {want}");
+    // the particle diagnostics by name, one value per advance, with their units
+    assert_eq!(json["advances"], 12);
+    assert!(json["diagnostics"].as_array().unwrap().iter().any(|n| n == "max_overlap"), "{json}");
+    assert!(json["units"]["time"].as_str().unwrap().ends_with("[H/U_tau]"), "{}", json["units"]);
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["last_status"]["particle"]["time"].as_f64(), json["last"]["time"].as_f64());
+    // the example script reproduces analyze's q* history as a PNG
+    let png = dir.join("q.png");
+    let example = python.join("examples/q_star_history.py");
+    python_with("matplotlib", "", &[]);
+    let o =
+        Command::new("python3").arg(&example).args([out.to_str().unwrap(), png.to_str().unwrap()]).output().unwrap();
+    let said = text(&o);
+    assert!(png.is_file() && said.contains("mean q* ="), "{said}");
+}
