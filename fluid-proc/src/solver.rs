@@ -415,7 +415,8 @@ impl FluidSolver {
         }
         let (cfl, node) = self.cfl(dt);
         if cfl.is_nan() || cfl > self.cfg.params.cfl_max {
-            return Err(FluidError::Cfl { step: self.state.step + 1, cfl, limit: self.cfg.params.cfl_max, node });
+            let (step, limit, p_residual) = (self.state.step + 1, self.cfg.params.cfl_max, self.last.pressure.residual);
+            return Err(FluidError::Cfl { step, cfl, limit, node, p_residual });
         }
         let pool = self.pool.clone();
         let mut stats = pool.install(|| self.step_inner(dt, coupling))?;
