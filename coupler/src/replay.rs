@@ -291,10 +291,17 @@ fn drive(
                     report.divergence = Some(d);
                     return Ok(());
                 }
-                // A bit-identical sample round-trips through the recorder's encoding too.
-                debug_assert_eq!(&field_bytes(&h, sample.payload()), recorded);
+                // A bit-identical sample round-trips through the recorder's encoding too (its
+                // schema version aside: an older recording's samples replay under today's).
+                let version = u32::from_le_bytes(recorded[16..20].try_into().expect("a parsed header"));
+                debug_assert_eq!(
+                    &field_bytes(&FieldHeader { schema_version: version, ..h }, sample.payload()),
+                    recorded
+                );
             }
-            if !seen && command != Command::Stop && samples.contains_key(&(stream.name().to_string(), out_step)) {
+            // only init and advance publish (a checkpoint's step was published by its advance)
+            let publishes = matches!(command, Command::Init | Command::Advance);
+            if !seen && publishes && samples.contains_key(&(stream.name().to_string(), out_step)) {
                 report.divergence = Some(Divergence {
                     step: out_step,
                     stream: stream.name().to_string(),

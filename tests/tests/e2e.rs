@@ -483,6 +483,11 @@ fn a_frozen_bed_is_felt_then_released_and_seeds_its_family() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(samples(&leg2, "particle/state")[&20] == state[&20], "legs differ from the uninterrupted run");
+    // replay crosses the release checkpoint and a leg's end (a checkpoint publishes nothing)
+    for run in [&full, &leg1] {
+        let o = run_coupler(&["replay", run.join("run.mcap").to_str().unwrap(), "--drive", "particle"]);
+        assert!(o.status.success() && text(&o).contains("identical"), "{}: {}", run.display(), text(&o));
+    }
     // a member of the family (no lift) starts from the EL3 release
     let el3e = write(&dir, "el3e.toml", &frozen_scene("EL3e"));
     let fam = dir.join("el3e");
