@@ -13,7 +13,7 @@ use schemas::diagnostics::Diagnostic;
 use schemas::solver::{CoupledSolver, Diagnostics, Role, SolverError};
 use schemas::{CouplingGrid, Field, FieldMask, FieldsMut, FieldsRef, ParamError};
 
-/// The diagnostic slots, in the order of [`FluidRole::diagnostics`]'s values (docs/design.md,
+/// The diagnostic slots, in the order `FluidRole` sends their values (docs/design.md,
 /// "Diagnostics").
 pub const DIAGNOSTICS: [Diagnostic; 8] = [
     Diagnostic { name: "cfl", unit: "1", description: "largest Courant number of the step (of u^n)" },
