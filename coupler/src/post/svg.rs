@@ -32,6 +32,47 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// Axis ticks inside [lo, hi] (in the mapped coordinate: log10 of the value on a log axis)
+/// with their labels (SVG text). Log axes: every decade, labelled 10ⁿ, and 2 and 5 times
+/// each when the range spans less than two decades; linear axes: steps of 1, 2 or 5 × 10ⁿ,
+/// four to ten of them.
+pub fn ticks(lo: f64, hi: f64, log: bool) -> Vec<(f64, String)> {
+    if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+        return Vec::new();
+    }
+    if log {
+        let mut out = Vec::new();
+        let fine = hi - lo < 2.0;
+        for e in lo.floor() as i32..=hi.ceil() as i32 {
+            for m in if fine { &[1.0, 2.0, 5.0][..] } else { &[1.0][..] } {
+                let v = e as f64 + f64::log10(*m);
+                if v >= lo - 1e-9 && v <= hi + 1e-9 {
+                    let label = if *m == 1.0 {
+                        format!("10<tspan dy=\"-6\" font-size=\"9\">{e}</tspan>")
+                    } else {
+                        format!("{}", m * 10f64.powi(e))
+                    };
+                    out.push((v, label));
+                }
+            }
+        }
+        return out;
+    }
+    let raw = (hi - lo) / 5.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| (hi - lo) / s <= 10.0).unwrap_or(10.0 * mag);
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last)
+        .map(|k| {
+            let v = k as f64 * step;
+            let v = if v.abs() < 1e-9 * step { 0.0 } else { v };
+            (v, format!("{v:.decimals$}"))
+        })
+        .collect()
+}
+
 impl Chart {
     fn map(&self, v: f64, log: bool) -> Option<f64> {
         if log { (v > 0.0).then(|| v.log10()) } else { v.is_finite().then_some(v) }
@@ -70,17 +111,28 @@ impl Chart {
             W - L - R,
             H - T - B
         );
-        for k in 0..=4 {
-            let (fx, fy) = (x0 + (x1 - x0) * k as f64 / 4.0, y0 + (y1 - y0) * k as f64 / 4.0);
-            let lab = |v: f64, log: bool| if log { format!("{:.2e}", 10f64.powf(v)) } else { format!("{v:.3}") };
+        for (v, label) in ticks(x0, x1, self.log_x) {
+            let x = sx(v);
             s += &format!(
-                "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>\n",
-                sx(fx),
-                H - B + 16.0,
-                lab(fx, self.log_x),
+                "<line x1=\"{x:.1}\" y1=\"{T}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/>\n\
+                 <line x1=\"{x:.1}\" y1=\"{:.1}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"black\"/>\n\
+                 <text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
+                H - B,
+                H - B,
+                H - B + 5.0,
+                H - B + 18.0,
+            );
+        }
+        for (v, label) in ticks(y0, y1, self.log_y) {
+            let y = sy(v);
+            s += &format!(
+                "<line x1=\"{L}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"#ddd\"/>\n\
+                 <line x1=\"{:.1}\" y1=\"{y:.1}\" x2=\"{L}\" y2=\"{y:.1}\" stroke=\"black\"/>\n\
+                 <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{label}</text>\n",
+                W - R,
                 L - 5.0,
-                sy(fy) + 4.0,
-                lab(fy, self.log_y)
+                L - 8.0,
+                y + 4.0,
             );
         }
         s += &format!(
@@ -122,5 +174,29 @@ impl Chart {
             );
         }
         s + "</svg>\n"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_axes_have_decades_and_linear_axes_round_steps() {
+        // the range of a flux plot that used to be labelled 7.52e-4, 3.61e-3, 1.73e-2
+        let t = ticks(7.52e-4f64.log10(), 1.73e-2f64.log10(), true);
+        let values: Vec<f64> = t.iter().map(|(v, _)| 10f64.powf(*v)).collect();
+        let want = [1e-3, 2e-3, 5e-3, 1e-2];
+        assert_eq!(values.len(), want.len(), "{t:?}");
+        assert!(values.iter().zip(want).all(|(a, b)| (a / b - 1.0).abs() < 1e-9), "{values:?}");
+        assert!(t[0].1.starts_with("10<tspan") && t[0].1.contains(">-3<"), "{}", t[0].1);
+        assert_eq!(t[1].1, "0.002");
+        // four decades: the decades alone
+        assert_eq!(ticks(-4.3, -0.2, true).len(), 4);
+        let lin: Vec<String> = ticks(-0.06, 1.26, false).into_iter().map(|t| t.1).collect();
+        assert_eq!(lin, ["0.0", "0.2", "0.4", "0.6", "0.8", "1.0", "1.2"]);
+        let lin: Vec<String> = ticks(0.0713, 0.0821, false).into_iter().map(|t| t.1).collect();
+        assert_eq!(lin, ["0.072", "0.074", "0.076", "0.078", "0.080", "0.082"]);
+        assert!(ticks(1.0, 1.0, false).is_empty());
     }
 }
