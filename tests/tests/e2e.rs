@@ -696,3 +696,30 @@ print(json.dumps({
     let said = text(&o);
     assert!(png.is_file() && said.contains("mean q* ="), "{said}");
 }
+
+/// SIGTERM to a running coupler: a clean stop that names the signal, a summary that says
+/// so, and a recording that reads whole.
+#[test]
+fn sigterm_stops_a_run_cleanly_and_says_so() {
+    let dir = scratch("sigterm");
+    let scene = write(&dir, "long.toml", &tracer_scene(2_000_000, "sequential", 0.02));
+    let out = dir.join("out");
+    let child = spawn_run(&scene, &out);
+    let t0 = Instant::now();
+    while !out.join("run.mcap").is_file() || t0.elapsed() < Duration::from_secs(1) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    let said = text(&o);
+    assert!(!o.status.success(), "{said}");
+    assert!(said.contains("stopped by a termination signal (SIGINT or SIGTERM)"), "{said}");
+    assert!(!said.contains("InterruptSignal"), "{said}");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["state"], "failed");
+    assert!(summary["error"].as_str().unwrap().contains("termination signal"), "{summary}");
+    let json: serde_json::Value =
+        serde_json::from_str(&python_mcap(STEPS_BY_TOPIC, &[out.join("run.mcap").to_str().unwrap()])).unwrap();
+    assert!(json["steps"]["control"].as_array().unwrap().len() > 10, "{json}");
+}

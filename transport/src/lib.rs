@@ -33,7 +33,8 @@ pub enum TransportError {
     Protocol { what: String },
     #[error("{role} solver failed: {error}")]
     Solver { role: schemas::solver::Role, error: schemas::solver::SolverError },
-    #[error("stopped by signal")]
+    /// SIGINT or SIGTERM (iceoryx2's handler takes both; `Endpoint::alive` turns false).
+    #[error("stopped by a termination signal (SIGINT or SIGTERM)")]
     Interrupted,
 }
 

@@ -3,7 +3,7 @@
 
 use crate::TransportError;
 use crate::services::{Endpoint, Svc, Wake};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use std::time::{Duration, Instant};
 
@@ -54,7 +54,11 @@ impl Waiter {
                 return Err(TransportError::Timeout { what: what.to_string(), waited });
             }
             let block = SLICE.min(timeout - waited);
-            self.listener.timed_wait(|_| {}, block).map_err(|e| TransportError::ipc("listener wait", e))?;
+            self.listener.timed_wait(|_| {}, block).map_err(|e| match e {
+                // SIGINT or SIGTERM arrived during the wait: the caller's clean stop
+                ListenerWaitError::InterruptSignal => TransportError::Interrupted,
+                e => TransportError::ipc("listener wait", e),
+            })?;
         }
     }
 }
