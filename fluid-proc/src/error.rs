@@ -4,9 +4,10 @@ use schemas::ParamError;
 
 /// The advice of a CFL stop. The PN–PN pressure solve is exact up to round-off except for
 /// the part of its right-hand side along the null mode (∫Q of eq. 42 not zero), so its
-/// residual measures that part: 2e-5 of the right-hand side in the stable frozen bed of the
-/// minimal box, growing 1.5× per step to order 1 in the 1.68 × 1.40 box's, whatever Δt
-/// (results/scaled/README.md §8). Above 0.1 the advice names that loop instead of Δt.
+/// residual measures that part: 1e-8–1e-5 of the right-hand side in stable two-way runs, and
+/// growing 1.5× per step to order 1 in the loop that the undropped null mode of the FDM made
+/// (results/scaled/README.md §8; fixed). Above 0.1 the advice names a growing divergence
+/// source instead of Δt.
 fn cfl_advice(p_residual: f64) -> String {
     if p_residual > 0.1 {
         format!(

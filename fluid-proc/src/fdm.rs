@@ -48,6 +48,7 @@ impl Eig1d {
         let evd = a.self_adjoint_eigen(Side::Lower)?;
         let u = evd.U();
         let lam: Vec<f64> = (0..m).map(|i| evd.S().column_vector()[i]).collect();
+        let lam = zero_null(lam);
         let mut s = Mat::zeros(n, m);
         for (r, &g) in free.iter().enumerate() {
             for c in 0..m {
@@ -77,11 +78,20 @@ impl Eig1d {
         let ea = a.self_adjoint_eigen(Side::Lower)?;
         let s = &mis * ea.U();
         let lam: Vec<f64> = (0..n).map(|i| ea.S().column_vector()[i]).collect();
-        let lmax = lam.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
-        let lam = lam.into_iter().map(|l| if l.abs() < 1e-10 * lmax { 0.0 } else { l }).collect();
         let st = s.transpose().to_owned();
-        Ok(Some(Self { s, st, lam }))
+        Ok(Some(Self { s, st, lam: zero_null(lam) }))
     }
+}
+
+/// Eigenvalues below 1e-10 of the largest set to exactly 0: the null modes of K, which
+/// round-off leaves at ±1e-12 (the constant of a periodic or Neumann axis). Left there, the
+/// 3-D null eigenvalue is ~1e-11, not 0, and the solve divides the part of a right-hand side
+/// along the constant by it instead of dropping it: 1e16 times that part in the pressure,
+/// with a non-constant spread of 1e4–1e5. Two-way coupling's ∫Q ≠ 0 fed that back, a loop
+/// that blew up the frozen bed of the 1.68 × 1.40 box (results/scaled/README.md §8).
+fn zero_null(lam: Vec<f64>) -> Vec<f64> {
+    let lmax = lam.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
+    lam.into_iter().map(|l| if l.abs() < 1e-10 * lmax { 0.0 } else { l }).collect()
 }
 
 /// Boundary conditions of one scalar in z: Dirichlet (true) or natural (false) at
@@ -238,6 +248,30 @@ mod tests {
             }
             let err = out.iter().zip(&u).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-10, "bc {bc:?} h0 {h0}: {err}");
+        }
+    }
+
+    /// The null mode is dropped, not divided by round-off: the assembled constant source W 1
+    /// (the part of an incompatible right-hand side along the null mode) solves to zero, on
+    /// the two scaled EL3 meshes.
+    #[test]
+    fn the_null_mode_of_the_periodic_neumann_poisson_problem_is_dropped() {
+        let zb = vec![0.0, 0.12, 0.22, 0.27, 0.30, 0.33, 0.36, 0.40, 0.46, 0.55, 0.68, 0.85, 1.06, 1.31];
+        for (ly, ey) in [(0.70, 5), (1.40, 10)] {
+            let mesh = BoxMesh::new(7, 1.68, ly, 4, ey, zb.clone());
+            let fdm = Fdm::new(&mesh, [false, false], 1).unwrap();
+            for lam in [&fdm.ex.lam, &fdm.ey.lam, &fdm.ez.lam] {
+                assert_eq!(lam.iter().filter(|l| **l == 0.0).count(), 1, "one null mode per axis: {lam:?}");
+            }
+            // the assembled constant source: W 1, the tensor product of the axes' weights
+            let [nx, ny, nz] = mesh.dims();
+            let w = |d: usize, i: usize| mesh.axes[d].weights[i];
+            let mut f: Vec<f64> =
+                (0..nx * ny * nz).map(|p| w(0, p % nx) * w(1, p / nx % ny) * w(2, p / (nx * ny))).collect();
+            let (mut tmp, mut out) = (vec![0.0; f.len()], vec![0.0; f.len()]);
+            fdm.solve(&mut f, 0.0, 1.0, &mut out, &mut tmp);
+            let max = out.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(max < 1e-10, "ly {ly}: the constant solved to {max:e}");
         }
     }
 }
