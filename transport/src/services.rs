@@ -14,11 +14,14 @@ pub type ControlService = ps::PortFactory<Svc, Control, ()>;
 pub type StatusService = ps::PortFactory<Svc, Status, ()>;
 pub type EventService = ev::PortFactory<Svc>;
 
-/// Where Linux keeps POSIX shared memory (`shm_open`), iceoryx2's data segments; its other
-/// files are under the root path of its configuration (`Config::global`).
-const SHM_DIR: &str = "/dev/shm";
+/// Where the platform keeps POSIX shared memory (`shm_open`), iceoryx2's data segments, as
+/// iceoryx2 itself defines it; its other files are under the root path of its configuration
+/// (`Config::global`).
+fn shm_dir() -> String {
+    String::from_utf8_lossy(iceoryx2_pal_configuration::SHARED_MEMORY_DIRECTORY).into_owned()
+}
 
-/// A per-run prefix for iceoryx2's files (`/dev/shm`, `/tmp/iceoryx2`): two runs never meet
+/// A per-run prefix for iceoryx2's files (shared memory and its root directory): two runs never meet
 /// (NOTES trap 10).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunPrefix(String);
@@ -43,7 +46,7 @@ impl RunPrefix {
         &self.0
     }
 
-    /// Removes what a finished run leaves behind in `/dev/shm` and `/tmp/iceoryx2`: the
+    /// Removes what a finished run leaves behind in shared memory and iceoryx2's root: the
     /// resources of dead nodes (a solver killed by a signal, NOTES trap 7) and the prefix's
     /// node-management segment. Call only once no process of the run is alive.
     pub fn clean_up(&self) -> Result<(), TransportError> {
@@ -64,13 +67,13 @@ impl RunPrefix {
     }
 
     /// Removes what runs killed before they could clean up (a SIGKILL of the coupler) left in
-    /// [`SHM_DIR`] and iceoryx2's root, node and service directories: the files of every prefix of [`Self::unique`]'s form
+    /// [`shm_dir`] and iceoryx2's root, node and service directories: the files of every prefix of [`Self::unique`]'s form
     /// whose coupler (the pid in the prefix) is gone and that has no live node left (an
     /// orphaned solver still running keeps its run's files). Returns the prefixes removed.
     pub fn clean_stale() -> Vec<String> {
         let global = Config::default().global;
         let dirs = [
-            SHM_DIR.to_string(),
+            shm_dir(),
             global.root_path().to_string(),
             global.node_dir().to_string(),
             global.service_dir().to_string(),
