@@ -39,6 +39,21 @@ pub enum RecordError {
     Gone,
 }
 
+impl RecordError {
+    /// A write error with its whole cause chain: mcap's I/O error says only "I/O error from
+    /// writing", its source says why (e.g. "No space left on device").
+    fn write(path: &str, e: &dyn std::error::Error) -> Self {
+        let mut detail = e.to_string();
+        let mut cause = e.source();
+        while let Some(c) = cause {
+            detail.push_str(": ");
+            detail.push_str(&c.to_string());
+            cause = c.source();
+        }
+        RecordError::Write { path: path.to_string(), detail }
+    }
+}
+
 /// One message to record.
 #[derive(Debug)]
 pub struct Entry {
@@ -141,8 +156,7 @@ impl Recorder {
         metadata: BTreeMap<String, String>,
         topics: &[&'static str],
     ) -> Result<Self, RecordError> {
-        let werr =
-            |e: &dyn std::fmt::Display| RecordError::Write { path: path.display().to_string(), detail: e.to_string() };
+        let werr = |e: &dyn std::error::Error| RecordError::write(&path.display().to_string(), e);
         let file = File::create(path).map_err(|e| werr(&e))?;
         let mut writer = write_options().create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
         writer.write_metadata(&mcap::records::Metadata { name: "bedload".into(), metadata }).map_err(|e| werr(&e))?;
@@ -220,7 +234,7 @@ fn write_loop(
     rx: Receiver<Job>,
     path: String,
 ) -> Result<RecordStats, RecordError> {
-    let werr = |e: mcap::McapError| RecordError::Write { path: path.clone(), detail: e.to_string() };
+    let werr = |e: mcap::McapError| RecordError::write(&path, &e);
     let mut stats = RecordStats::default();
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
     let mut open = false;
@@ -277,7 +291,7 @@ fn write_loop(
 
 /// Reads a whole recording file.
 fn read_file(path: &Path) -> Result<Vec<u8>, RecordError> {
-    std::fs::read(path).map_err(|e| RecordError::Write { path: path.display().to_string(), detail: e.to_string() })
+    std::fs::read(path).map_err(|e| RecordError::write(&path.display().to_string(), &e))
 }
 
 /// The error for a recording the scan found damaged: where, why, and what is intact before it.
@@ -354,8 +368,7 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     if s.metadata.iter().all(|m| m.name != "bedload") {
         return Err(damaged(input, &s, &damage));
     }
-    let werr =
-        |e: &dyn std::fmt::Display| RecordError::Write { path: out.display().to_string(), detail: e.to_string() };
+    let werr = |e: &dyn std::error::Error| RecordError::write(&out.display().to_string(), e);
     let file = File::create(out).map_err(|e| werr(&e))?;
     let mut w = write_options().create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| werr(&e))?;
     for m in &s.metadata {

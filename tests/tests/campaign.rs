@@ -82,6 +82,8 @@ fn kills_at_any_time_leave_a_readable_recording() {
             state.len(),
             took.as_secs_f64()
         ));
+        // each run's recording is 100-700 MB: 36 of them kept would take 20 GB
+        let _ = std::fs::remove_dir_all(&out);
     }
     eprintln!("{}", report.join("\n"));
 }
