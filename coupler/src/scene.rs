@@ -21,7 +21,7 @@ use schemas::error::check;
 use schemas::solver::Role;
 use schemas::{Domain, Field, FieldMask, ParamError};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The default scene, embedded so that `coupler run` works from a fresh clone.
 pub const DEFAULT_SCENE: &str = include_str!("../../scenes/default.toml");
@@ -184,8 +184,17 @@ fn fluid_fields() -> FieldMask {
 }
 
 impl Scene {
-    /// Parses, migrates and validates; `origin` names the source in messages.
+    /// Parses, migrates and validates; `origin` names the source in messages. File paths of
+    /// the scene (`particles.bed.from`) are taken from the working directory.
     pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
+        Self::parse_in(text, origin, None)
+    }
+
+    /// [`parse`](Self::parse) with the scene's file paths taken from `base` (the scene file's
+    /// directory) when relative; an existing file's path is made absolute, so that the
+    /// effective scene (recorded, handed to the solver processes, read again by `--restart`
+    /// and `replay`) names it from anywhere.
+    fn parse_in(text: &str, origin: &str, base: Option<&Path>) -> Result<Self, SceneError> {
         let perr = |e: toml::de::Error| SceneError::Parse {
             origin: origin.to_string(),
             message: schemas::error::compact_numbers(&e.to_string()),
@@ -197,13 +206,19 @@ impl Scene {
         let mut scene: Scene =
             if notes.is_empty() { toml::from_str(text).map_err(perr)? } else { table.try_into().map_err(perr)? };
         scene.notes = notes;
+        if let Some(from) = scene.particles.as_mut().and_then(|p| p.bed.from.as_mut()) {
+            let joined = base.map_or_else(|| PathBuf::from(&*from), |b| b.join(&*from));
+            *from = std::fs::canonicalize(&joined).unwrap_or(joined).display().to_string();
+        }
         scene.validated().map_err(invalid)
     }
 
+    /// Reads, parses and validates a scene file; its relative file paths start at its
+    /// directory.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
         let text = std::fs::read_to_string(path)
             .map_err(|source| SceneError::Read { path: path.display().to_string(), source })?;
-        Self::parse(&text, &path.display().to_string())
+        Self::parse_in(&text, &path.display().to_string(), Some(path.parent().unwrap_or(Path::new(""))))
     }
 
     /// The DEM's validated parameters (`None` without a `[particles]` section); their

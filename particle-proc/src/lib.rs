@@ -9,10 +9,11 @@
 //! * [`coupling`], [`deposit`]: interpolation from and deposition onto the coupling grid
 //!   (eqs. 1–4, 44, 45), bed surface z_b;
 //! * [`solver`]: the integrator (second order) and the step;
-//! * [`bedgen`]: the paper's bed generation;
+//! * [`bedgen`]: the paper's bed generation; [`bedfile`]: particles from a CSV or LAMMPS data file;
 //! * [`role`]: [`role::ParticleRole`], the `CoupledSolver` the process shell drives;
 //! * [`verify`]: the verification suite behind `particle-proc verify`.
 
+pub mod bedfile;
 pub mod bedgen;
 pub mod closures;
 pub mod contact;

@@ -181,11 +181,20 @@ pub struct BedParams {
     pub n_particles: Option<usize>,
     /// Diameters uniform in d_p (1 ± polydispersity); default 0 (monodisperse).
     pub polydispersity: f64,
+    /// Particles from a file instead of a generated bed: a `.csv` or a LAMMPS data file
+    /// ([`crate::bedfile`]; a relative path starts at the scene file's directory). The count
+    /// and the diameters are the file's: `n_particles` and `polydispersity` are refused with
+    /// it, `depth` and `seed` unused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub from: Option<String>,
+    /// The LAMMPS atom types of a `from` data file that are fixed (the bottom layer).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fixed_types: Vec<u32>,
 }
 
 impl Default for BedParams {
     fn default() -> Self {
-        Self { seed: 1, depth: 0.31, n_particles: None, polydispersity: 0.0 }
+        Self { seed: 1, depth: 0.31, n_particles: None, polydispersity: 0.0, from: None, fixed_types: Vec::new() }
     }
 }
 
@@ -443,7 +452,11 @@ pub struct Config {
     pub bounds: Bounds,
     pub seed: u64,
     pub n_particles: usize,
+    /// Diameters within d_p (1 ± polydispersity): the generator's, or a file's extremes.
     pub polydispersity: f64,
+    /// The file the particles come from (`bed.from`), with its fixed atom types; `None`: a
+    /// generated bed.
+    pub bed_from: Option<(std::path::PathBuf, Vec<u32>)>,
     pub threads: usize,
 }
 
@@ -646,7 +659,44 @@ impl ParticleParams {
 
         let b = &self.bed;
         let (lx, ly, lz) = (domain.lx, domain.ly, domain.lz);
-        let polydispersity = check::in_closed("bed.polydispersity", b.polydispersity, 0.0, 0.5)?;
+        let mut polydispersity = check::in_closed("bed.polydispersity", b.polydispersity, 0.0, 0.5)?;
+        let file = match &b.from {
+            Some(path) => {
+                let with_file = |key: &str, value: String| {
+                    ParamError::new(
+                        key,
+                        value,
+                        "unset with bed.from (the file gives the particles and their diameters)",
+                    )
+                };
+                if let Some(n) = b.n_particles {
+                    return Err(with_file("bed.n_particles", n.to_string()));
+                }
+                if polydispersity != 0.0 {
+                    return Err(with_file("bed.polydispersity", polydispersity.to_string()));
+                }
+                let f = crate::bedfile::BedFile::read(std::path::Path::new(path), &b.fixed_types, d_p)?;
+                let (lo, hi) = f.diameter_range();
+                polydispersity = (hi / d_p - 1.0).max(1.0 - lo / d_p);
+                if polydispersity > 0.5 {
+                    return Err(ParamError::new(
+                        "physics.d_p",
+                        d_p,
+                        format!("within a factor 1 ± 0.5 of the diameters of bed.from ({lo} to {hi})"),
+                    ));
+                }
+                f.particles(lx, ly, lz, beta)?;
+                Some((path.into(), f.len()))
+            }
+            None if !b.fixed_types.is_empty() => {
+                return Err(ParamError::new(
+                    "bed.fixed_types",
+                    format!("{:?}", b.fixed_types),
+                    "empty without bed.from (the atom types of a LAMMPS data file)",
+                ));
+            }
+            None => None,
+        };
         let d_max = d_p * (1.0 + polydispersity);
         let cutoff = d_max * (1.0 + skin);
         for (key, l) in [("domain.lx", lx), ("domain.ly", ly)] {
@@ -667,9 +717,10 @@ impl ParticleParams {
                 format!("at most {MAX_CELLS:e} cells (the paper's box has 2.6e6): a smaller box"),
             ));
         }
-        let n_particles = match b.n_particles {
-            Some(n) => n,
-            None => {
+        let n_particles = match (b.n_particles, &file) {
+            (_, Some((_, n))) => *n,
+            (Some(n), None) => n,
+            (None, None) => {
                 let depth = check::non_negative("bed.depth", b.depth)?;
                 if depth > lz {
                     return Err(ParamError::new("bed.depth", depth, format!("<= domain.lz = {lz}")));
@@ -735,6 +786,7 @@ impl ParticleParams {
             seed: b.seed,
             n_particles,
             polydispersity,
+            bed_from: file.map(|(path, _)| (path, b.fixed_types.clone())),
             threads,
         })
     }

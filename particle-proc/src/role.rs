@@ -92,8 +92,15 @@ impl ParticleRole {
         Self::from_config(params.validate()?)
     }
 
-    /// Generates the bed (seeded) of validated parameters and builds the role.
+    /// Reads the particles of `bed.from`, or generates the bed (seeded), of validated
+    /// parameters and builds the role.
     pub fn from_config(cfg: Config) -> Result<Self, DemError> {
+        if let Some((path, fixed_types)) = &cfg.bed_from {
+            let b = cfg.bounds;
+            let particles =
+                crate::bedfile::BedFile::read(path, fixed_types, cfg.d_p)?.particles(b.lx, b.ly, b.z1, cfg.beta)?;
+            return Self::new(cfg, particles);
+        }
         // a long sedimentation says how far it is (every 10 s)
         let mut said = std::time::Instant::now();
         let (particles, _) = crate::bedgen::generate_with(&cfg, &mut |s| {
