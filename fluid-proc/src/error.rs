@@ -2,24 +2,6 @@
 
 use schemas::ParamError;
 
-/// The advice of a CFL stop. The PN–PN pressure solve is exact up to round-off except for
-/// the part of its right-hand side along the null mode (∫Q of eq. 42 not zero), so its
-/// residual measures that part: 1e-8–1e-5 of the right-hand side in stable two-way runs, and
-/// growing 1.5× per step to order 1 in the loop that the undropped null mode of the FDM made
-/// (results/scaled/README.md §8; fixed). Above 0.1 the advice names a growing divergence
-/// source instead of Δt.
-fn cfl_advice(p_residual: f64) -> String {
-    if p_residual > 0.1 {
-        format!(
-            "the previous step's pressure solve left a residual of {p_residual:.2} of its right-hand side: the \
-             two-way divergence source Q of eq. 42 is growing, which a smaller dt does not cure \
-             (docs/physics.md, \"Divergence source\")"
-        )
-    } else {
-        "reduce dt".to_string()
-    }
-}
-
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FluidError {
     #[error(transparent)]
@@ -27,11 +9,9 @@ pub enum FluidError {
     /// A non-finite value in a field, named with its component, node and the step.
     #[error("step {step}: non-finite {field}[{component}] at node {node} (x, y, z) = {coords:?}: {value}")]
     NonFinite { step: u64, field: &'static str, component: usize, node: usize, coords: [f64; 3], value: f64 },
-    /// The CFL number of a step exceeds the configured limit. `p_residual` is the previous
-    /// step's pressure-solve residual: its advice tells a flow that is too fast for Δt from a
-    /// growing divergence source, which a smaller Δt does not cure.
-    #[error("step {step}: CFL {cfl:.4} at node {node} exceeds the limit fluid.cfl_max = {limit} ({})", cfl_advice(*.p_residual))]
-    Cfl { step: u64, cfl: f64, limit: f64, node: usize, p_residual: f64 },
+    /// The CFL number of a step exceeds the configured limit.
+    #[error("step {step}: CFL {cfl:.4} at node {node} exceeds the limit fluid.cfl_max = {limit} (reduce dt)")]
+    Cfl { step: u64, cfl: f64, limit: f64, node: usize },
     /// An input array of the wrong size.
     #[error("input `{field}` has {len} values, expected {expected}")]
     InputLength { field: &'static str, len: usize, expected: usize },
@@ -53,19 +33,4 @@ pub enum FluidError {
     Fdm(#[from] crate::fdm::FdmError),
     #[error("checkpoint: {0}")]
     Checkpoint(String),
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_cfl_stop_names_the_growing_divergence_source() {
-        let cfl =
-            |p_residual| FluidError::Cfl { step: 43, cfl: 0.657, limit: 0.5, node: 55131, p_residual }.to_string();
-        assert!(cfl(2e-5).ends_with("(reduce dt)"), "{}", cfl(2e-5));
-        let grown = cfl(1.4);
-        assert!(grown.contains("residual of 1.40") && grown.contains("divergence source Q"), "{grown}");
-        assert!(!grown.contains("reduce dt"), "{grown}");
-    }
 }

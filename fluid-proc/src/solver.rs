@@ -415,8 +415,7 @@ impl FluidSolver {
         }
         let (cfl, node) = self.cfl(dt);
         if cfl.is_nan() || cfl > self.cfg.params.cfl_max {
-            let (step, limit, p_residual) = (self.state.step + 1, self.cfg.params.cfl_max, self.last.pressure.residual);
-            return Err(FluidError::Cfl { step, cfl, limit, node, p_residual });
+            return Err(FluidError::Cfl { step: self.state.step + 1, cfl, limit: self.cfg.params.cfl_max, node });
         }
         let pool = self.pool.clone();
         let mut stats = pool.install(|| self.step_inner(dt, coupling))?;
@@ -650,11 +649,15 @@ impl FluidSolver {
         let mut p = std::mem::take(&mut self.state.p);
         let mut pressure = self.helmholtz_solve([false, false], &mut rhs, 0.0, 1.0, &mut p, tmp);
         if self.diag_k.is_none() {
-            // residual of the direct solve, ‖K p − f‖₂/‖f‖₂ (f projected on the range of K)
+            // residual of the direct solve, ‖K p − P f‖₂/‖f‖₂ with P f the part of f the solve
+            // keeps: the FDM drops the component along the null mode (the constant, normalised
+            // in M), so that K p = f − w Σf/Σw with w = M 1 the nodal mass (round-off if exact)
             let mut kp = vec![0.0; n];
             self.ops.helmholtz(&p, 0.0, 1.0, &mut kp, tmp);
-            let mean = rhs_p.iter().sum::<f64>() / n as f64;
-            let res: Vec<f64> = kp.iter().zip(&rhs_p).map(|(a, b)| a - (b - mean)).collect();
+            let total_mass: f64 = self.ops.mesh.axes.iter().map(|a| a.weights.iter().sum::<f64>()).product();
+            let mut null_part = vec![rhs_p.iter().sum::<f64>() / total_mass; n];
+            self.ops.mul_mass(&mut null_part, None);
+            let res: Vec<f64> = kp.iter().zip(&rhs_p).zip(&null_part).map(|((a, b), w)| a - (b - w)).collect();
             let fnorm = pcg::dot(&rhs_p, &rhs_p).sqrt().max(f64::MIN_POSITIVE);
             pressure.residual = pcg::dot(&res, &res).sqrt() / fnorm;
         }

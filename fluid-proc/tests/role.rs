@@ -305,6 +305,9 @@ fn pn_pn2_steps_keep_the_weak_divergence() {
         let (a, b) = (pn2.solver().last, pn.solver().last);
         assert!(a.div_residual < 1e-9 && a.pressure.residual <= 1e-10, "step {step}: {a:?}");
         assert!(b.div_residual > 1e-6, "step {step}: {b:?}");
+        // PN–PN's direct solve is exact on what it keeps: its residual is round-off even though
+        // this source's ∫Q is not 0 (the dropped null-mode part is not counted)
+        assert!(b.pressure.residual <= 1e-10, "step {step}: {b:?}");
     }
     let p = FluidParams { splitting: Splitting::PnPn2, ..flow_rate_channel() };
     let mut s = FluidSolver::new(p.validate().unwrap()).unwrap();
