@@ -41,12 +41,13 @@ fn fail(path: &Path, what: impl Into<String>) -> AnalyzeError {
 /// other statuses (init and checkpoint statuses carry no diagnostics).
 fn bulk_velocity(s: &serde_json::Value) -> Option<(u64, f64)> {
     let d = &s["diagnostics"];
-    let values: Vec<f64> = match (d.as_object(), d.as_array()) {
-        (Some(o), _) => o.values().filter_map(|v| v.as_f64()).collect(),
-        (None, Some(a)) => a.iter().filter_map(|v| v.as_f64()).collect(),
+    let zero = |v: &serde_json::Value| v.as_f64().is_none_or(|x| x == 0.0);
+    let all_zero = match (d.as_object(), d.as_array()) {
+        (Some(o), _) => o.values().all(zero),
+        (None, Some(a)) => a.iter().all(zero),
         (None, None) => return None,
     };
-    if s["kind"] != "done" || values.iter().all(|v| *v == 0.0) {
+    if s["kind"] != "done" || all_zero {
         return None;
     }
     let u = d.get("bulk_velocity").or_else(|| d.get(3)).and_then(|v| v.as_f64())?;
@@ -166,9 +167,25 @@ pub fn load_cases(paths: &[PathBuf]) -> Result<Vec<Case>, AnalyzeError> {
     }
     let mut out: Vec<Case> = cases.into_iter().map(|(_, c)| c).collect();
     for c in &mut out {
-        // legs joined by step; a step recorded twice (overlapping legs) counts once, the
-        // sample with the fluid's bed statistics first (a leg cut short may lack them)
+        // legs joined by step; a step recorded twice (overlapping legs: a leg restarted from
+        // a checkpoint before the end of the last) counts once, the sample with the fluid's
+        // bed statistics first (a leg cut short may lack them). A restart continues bit for
+        // bit, so a step whose two samples differ is two runs of one scene (e.g. two
+        // releases from one spin-up with different binaries), which are not legs.
         c.bed.sort_by_key(|b| (b.step, b.fluid.is_none()));
+        if let Some(w) = c.bed.windows(2).find(|w| w[0].step == w[1].step && (w[0].zb != w[1].zb || w[0].qx != w[1].qx))
+        {
+            let files: Vec<String> = c.recordings.iter().map(|p| p.display().to_string()).collect();
+            return Err(fail(
+                &c.recordings[0],
+                format!(
+                    "recordings of one scene ({}) differ at step {}, which more than one of them holds: two \
+                     runs, not legs of one; analyze each alone",
+                    files.join(", "),
+                    w[0].step
+                ),
+            ));
+        }
         c.bed.dedup_by_key(|b| b.step);
         c.bulk.sort_by(|a, b| a.0.total_cmp(&b.0));
         c.bulk.dedup_by(|a, b| a.0 == b.0);
@@ -725,6 +742,11 @@ mod tests {
         // the recorded ⟨u′w′⟩ = 0.1 on the 4-node period: Reynolds stress −0.1; rms u′ = 1/√2
         assert!(row[3] == 15.0 && (row[4] - 0.08).abs() < 1e-15 && (row[7] - 0.31).abs() < 1e-15, "{history}");
         assert!((row[5] + 0.1).abs() < 1e-12 && (row[6] - 0.5f64.sqrt()).abs() < 1e-12, "{history}");
+        // two runs of one scene over the same steps (different flux): refused, not joined
+        let d = dir.join("d.mcap");
+        leg(&d, 200..=400, 0.03, 0.08);
+        let e = load_cases(&[a.clone(), d.clone()]).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("differ at step 200") && e.contains("analyze each alone"), "{e}");
         // a spin-up leg alone: no sample after release, and the message says where its history is
         let c = dir.join("c.mcap");
         leg(&c, 0..=150, 0.02, 0.08);
