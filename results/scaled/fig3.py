@@ -45,14 +45,19 @@ ax.plot(th, 4.93 * th**1.6, color="#1f77b4", label="Wong & Parker 4.93 (θ − �
 ax.plot(th, 8 * th**1.5, color="#7f7f7f", ls="--", label="MPM 8 (θ − 0.047)$^{1.5}$")
 m = np.array([p for p in mpm if p[0] > 0])
 ax.scatter(m[:, 0], m[:, 1], s=10, color="#bcbd22", label="MPM 1948 flume data")
-markers = {"A": "o", "B": "s"}
+# the EL3 family members crowd around EL3: marked by spin-up, only EL3 itself named
+styles = {"A": ("o", "EL3 family, spin-up A"), "B": ("s", "EL3 family, spin-up B"), None: ("D", None)}
+labelled = set()
 for r in rows:
     x = float(r["theta_x_viscous"]) - float(r["theta_cr"])
     q, e = float(r["q_star"]), float(r["q_star_stderr"])
     case = r["case"]
     family = case.split("/")[1] if "/" in case else None
-    ax.errorbar(x, q, yerr=e, fmt=markers.get(family, "D"), color="#d62728", ms=5, capsize=2)
-    ax.annotate(case, (x, q), textcoords="offset points", xytext=(4, 3), fontsize=6)
+    marker, label = styles.get(family, ("^", family))
+    ax.errorbar(x, q, yerr=e, fmt=marker, color="#d62728", ms=5, capsize=2, label=None if label in labelled else label)
+    labelled.add(label)
+    if family is None or case.startswith("EL3/"):
+        ax.annotate(case.split("/")[0] if family is None else case, (x, q), textcoords="offset points", xytext=(5, -9), fontsize=7)
 ax.set_xscale("log")
 ax.set_yscale("log")
 ax.set_xlim(1e-3, 0.5)
